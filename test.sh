@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Runs the whole test suite (installs what it needs first). Extra arguments go to pytest,
+# e.g. ./test.sh -m "not slow" or ./test.sh tests/gait.
+set -euo pipefail
+cd "$(dirname "$0")"
+scripts/bootstrap.sh --dev --browser
+.venv/bin/ruff check .
+exec .venv/bin/python -m pytest "$@"
