@@ -1,0 +1,133 @@
+"""Benchmark: real-time factor of the kinematic simulator with the free gait in the loop.
+
+Target: >= 200× real time at dt = 0.1 s (long batch runs: a 2,000 s survey in < 10 s).
+
+Runs, each from a standing start, crab gait straight ahead at the nominal 0.05 m/s:
+
+1. ``backend only`` (baseline): read / command / step with constant joint targets — the cost
+   of the simulator alone.
+2. ``flat + gait``: the control loop of ``robot_server.controller`` on flat ground, time per
+   tick split into backend (read + command + step), gait (``FreeGait.step``), IK and the rest
+   (estimate, sensed state).
+3. ``rough + gait``: the same on rough terrain (RMS 0.02 m, wavelength 1.5 m).
+4. ``flat + gait + sensors + ekf``: with the sensor suite and the EKF localizer.
+
+``python bench/bench_kinematic_sim.py [--seconds 120]`` prints a table and writes
+``bench/results/bench_kinematic_sim.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from protocol.geo import Datum  # noqa: E402
+from robot_server.controller import Controller  # noqa: E402
+from robot_server.gait import FreeGait, GaitParams  # noqa: E402
+from robot_server.gait.types import GaitCommand  # noqa: E402
+from robot_server.localization import LocalizationConfig, make_localizer  # noqa: E402
+from robot_server.model import SILO6  # noqa: E402
+from sim.kinematic_backend import KinematicBackend  # noqa: E402
+from sim.sensors import SensorSuite  # noqa: E402
+from sim.world import TerrainSpec, World, terrain_map_from  # noqa: E402
+
+DT = 0.1
+TARGET_RTF = 200.0
+
+
+def backend_only(seconds: float) -> dict:
+    kb = KinematicBackend(World.build())
+    q = kb.read().joint_angles
+    n = int(round(seconds / DT))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        kb.command(q)
+        kb.step(DT)
+        kb.read()
+    wall = time.perf_counter() - t0
+    return {"run": "backend only (standing)", "sim_s": n * DT, "wall_s": wall,
+            "rtf": n * DT / wall, "backend_ms": 1e3 * wall / n, "gait_ms": 0.0, "ik_ms": 0.0,
+            "other_ms": 0.0, "distance_m": 0.0}
+
+
+def walk(seconds: float, terrain: TerrainSpec, label: str, ekf: bool = False) -> dict:
+    robot = SILO6()
+    world = World.build(terrain)
+    datum = Datum()
+    sensors = SensorSuite(None, datum, 1) if ekf else None
+    kb = KinematicBackend(world, robot, sensors=sensors, seed=1)
+    tmap = terrain_map_from(world)
+    frame = kb.read()
+    gait = FreeGait(robot, GaitParams(), tmap,
+                    initial_feet_body=robot.forward_kinematics(frame.joint_angles))
+    loc = None
+    if ekf:
+        loc = make_localizer("ekf", robot, LocalizationConfig().with_start(0.0, 0.0, 0.0), datum)
+    ctrl = Controller(robot, gait, loc, terrain_height=tmap.height)
+    cmd = GaitCommand(0.0, 0.05, 0.0)
+    n = int(round(seconds / DT))
+    t_backend = t_gait = t_ik = t_other = 0.0
+    pc = time.perf_counter
+    t_start = pc()
+    for _ in range(n):
+        t0 = pc()
+        est = ctrl.estimate(frame)
+        sensed = ctrl.sensed_state(frame, est)
+        t1 = pc()
+        out = gait.step(cmd, sensed, DT)
+        t2 = pc()
+        q, _ = robot.inverse_kinematics(out.feet_body)
+        t3 = pc()
+        kb.command(q)
+        kb.step(DT)
+        frame = kb.read()
+        t4 = pc()
+        t_other += t1 - t0
+        t_gait += t2 - t1
+        t_ik += t3 - t2
+        t_backend += t4 - t3
+    wall = pc() - t_start
+    return {"run": label, "sim_s": n * DT, "wall_s": wall, "rtf": n * DT / wall,
+            "backend_ms": 1e3 * t_backend / n, "gait_ms": 1e3 * t_gait / n,
+            "ik_ms": 1e3 * t_ik / n, "other_ms": 1e3 * t_other / n,
+            "distance_m": float(frame.truth.x)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=120.0, help="simulated seconds per run")
+    a = ap.parse_args()
+    rows = [
+        backend_only(a.seconds),
+        walk(a.seconds, TerrainSpec("flat"), "flat + gait"),
+        walk(a.seconds, TerrainSpec("rough", amplitude_m=0.02, wavelength_m=1.5, seed=2),
+             "rough + gait"),
+        walk(a.seconds, TerrainSpec("flat"), "flat + gait + sensors + ekf", ekf=True),
+    ]
+    print(f"{'run':32s} {'sim s':>6s} {'wall s':>7s} {'RTF':>7s} {'backend':>8s} {'gait':>7s} "
+          f"{'IK':>6s} {'other':>6s} {'dist m':>7s}   (ms per 0.1 s tick)")
+    for r in rows:
+        print(f"{r['run']:32s} {r['sim_s']:6.0f} {r['wall_s']:7.2f} {r['rtf']:7.0f} "
+              f"{r['backend_ms']:8.3f} {r['gait_ms']:7.3f} {r['ik_ms']:6.3f} "
+              f"{r['other_ms']:6.3f} {r['distance_m']:7.2f}")
+    ok = rows[1]["rtf"] >= TARGET_RTF
+    print(f"target: flat + gait >= {TARGET_RTF:.0f}x real time: {'met' if ok else 'NOT met'} "
+          f"({rows[1]['rtf']:.0f}x); backend alone {rows[0]['rtf']:.0f}x")
+    out = ROOT / "bench" / "results" / "bench_kinematic_sim.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "benchmark": "kinematic_sim", "target_rtf": TARGET_RTF, "target_met": ok,
+        "python": platform.python_version(), "machine": platform.machine(), "runs": rows,
+    }, indent=2) + "\n")
+    print(f"wrote {out.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,134 @@
+"""Benchmark: real-time factor of the MuJoCo SILO6 with the free gait in the loop (issue 3).
+
+Target: >= 20× real time on one core with the full model and gait (a 10 m × 10 m survey,
+≈ 2,000 s of walking, must simulate in under two minutes).
+
+Runs, each from a standing start, crab gait straight ahead at the nominal 0.05 m/s:
+
+1. ``physics only`` (baseline): the robot standing, servos holding, no gait — the cost of
+   the 50 physics steps of one 0.1 s control tick.
+2. ``flat + gait``: walking on flat ground; time per tick split into gait, IK, physics.
+3. ``rough + gait``: the same on a random rough height field (amplitude 0.03 m).
+4. ``kinematic + gait`` (baseline for the gait): the same walk on the kinematic backend.
+
+``python bench/bench_mujoco.py [--seconds 60]`` prints a table and writes
+``bench/results/bench_mujoco.json``. Pin to one core with ``taskset -c 0`` for the target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from robot_server.controller import Controller  # noqa: E402
+from robot_server.gait.types import GaitCommand  # noqa: E402
+from sim.kinematic_backend import KinematicBackend  # noqa: E402
+from sim.mujoco_backend import MujocoBackend  # noqa: E402
+from sim.mujoco_walk import GaitLoop  # noqa: E402
+from sim.world import TerrainSpec, World, terrain_map_from  # noqa: E402
+
+DT = 0.1
+
+
+def physics_only(seconds: float) -> dict:
+    b = MujocoBackend(World.build())
+    q = b.read().joint_angles
+    n = int(round(seconds / DT))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        b.command(q)
+        b.step(DT)
+        b.read()
+    wall = time.perf_counter() - t0
+    return {"run": "physics only (standing)", "sim_s": n * DT, "wall_s": wall,
+            "rtf": n * DT / wall, "physics_ms": 1e3 * wall / n, "gait_ms": 0.0, "ik_ms": 0.0,
+            "distance_m": 0.0}
+
+
+def walk(seconds: float, terrain: TerrainSpec, label: str) -> dict:
+    world = World.build(terrain=terrain)
+    b = MujocoBackend(world, seed=1)
+    loop = GaitLoop(b, world)
+    x0 = b.read().truth.x
+    n = int(round(seconds / DT))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        loop.tick()
+    wall = time.perf_counter() - t0
+    tt = loop.times
+    return {"run": label, "sim_s": n * DT, "wall_s": wall, "rtf": n * DT / wall,
+            "physics_ms": 1e3 * tt.physics / n, "gait_ms": 1e3 * tt.gait / n,
+            "ik_ms": 1e3 * tt.ik / n, "distance_m": loop.frame.truth.x - x0}
+
+
+def kinematic_walk(seconds: float) -> dict:
+    from robot_server.gait import FreeGait
+    from robot_server.gait.params import GaitParams
+
+    world = World.build()
+    kb = KinematicBackend(world, seed=1)
+    tm = terrain_map_from(world)
+    ctl = Controller(kb.robot, FreeGait(kb.robot, GaitParams(), tm), terrain_height=tm.height)
+    cmd = GaitCommand(speed=kb.robot.nominal_body_speed)
+    n = int(round(seconds / DT))
+    frame = kb.read()
+    x0 = frame.truth.x
+    t0 = time.perf_counter()
+    for _ in range(n):
+        res = ctl.act(frame, ctl.estimate(frame), cmd, DT)
+        kb.command(res.joint_targets)
+        kb.step(DT)
+        frame = kb.read()
+    wall = time.perf_counter() - t0
+    return {"run": "kinematic + gait (baseline)", "sim_s": n * DT, "wall_s": wall,
+            "rtf": n * DT / wall, "physics_ms": float("nan"), "gait_ms": float("nan"),
+            "ik_ms": float("nan"), "distance_m": frame.truth.x - x0}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "bench_mujoco.json")
+    args = ap.parse_args(argv)
+    if not args.seconds > 0:
+        print("--seconds must be > 0", file=sys.stderr)
+        return 2
+    rows = [
+        physics_only(args.seconds),
+        walk(args.seconds, TerrainSpec(), "mujoco flat + gait"),
+        walk(args.seconds, TerrainSpec("rough", amplitude_m=0.03, wavelength_m=1.0, seed=1),
+             "mujoco rough + gait"),
+        kinematic_walk(args.seconds),
+    ]
+    hdr = (f"{'run':30s} {'sim s':>6s} {'wall s':>7s} {'RTF':>7s} {'physics ms':>10s} "
+           f"{'gait ms':>8s} {'IK ms':>6s} {'dist m':>7s}")
+    print(hdr)
+    print("-" * len(hdr))
+    for r in rows:
+        print(f"{r['run']:30s} {r['sim_s']:6.0f} {r['wall_s']:7.2f} {r['rtf']:7.1f} "
+              f"{r['physics_ms']:10.2f} {r['gait_ms']:8.2f} {r['ik_ms']:6.3f} "
+              f"{r['distance_m']:7.2f}")
+    target = 20.0
+    ok = all(r["rtf"] >= target for r in rows[1:3])
+    print(f"target: MuJoCo with gait >= {target:.0f}x real time: {'met' if ok else 'NOT met'}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    affinity = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    args.out.write_text(json.dumps({
+        "benchmark": "bench_mujoco", "target_rtf": target, "target_met": ok,
+        "cpu_affinity": affinity, "python": platform.python_version(),
+        "timestamp": time.strftime("%Y-%m-%dT%H:%M:%S"), "rows": rows,
+    }, indent=2))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

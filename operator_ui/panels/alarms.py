@@ -1,0 +1,230 @@
+"""Alarms panel: every alarm the robots reported, stored once (idempotent by id) in SQLite,
+drawn in the scene coloured by status, filtered, reviewed and exported.
+
+Review states: unconfirmed → confirmed / false alarm / cleared; every change is kept with
+its time and note (``db``). "Fly to" moves the operator's camera over the alarm. Exports are
+produced by ``db.export`` and downloaded through the browser.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser
+
+from operator_ui.link import LinkError
+from operator_ui.scene import ALARM_STATUSES
+from protocol import messages as m
+
+if TYPE_CHECKING:
+    from operator_ui.app import Station
+
+ANY = "(any)"
+LIST_LIMIT = 200
+"""Alarms listed in the dropdown (the scene shows them all)."""
+EXPORT_FORMATS = ("GeoJSON", "KML", "CSV", "GPX", "PNG", "PDF")
+
+
+@dataclass(frozen=True)
+class AlarmRow:
+    """What the panel shows of one alarm (local metres)."""
+
+    id: str
+    robot_id: str
+    mission_id: str | None
+    field_id: int | None
+    x: float
+    y: float
+    sigma_m: float
+    status: str
+    t: float
+
+
+class AlarmsPanel:
+    def __init__(self, station: Station) -> None:
+        self.station = station
+        self._lock = threading.Lock()
+        self._dirty = True
+        self.rows: dict[str, AlarmRow] = {}
+        gui = station.server.gui
+        self.f_field = gui.add_dropdown("Filter: field", (ANY,), initial_value=ANY)
+        self.f_mission = gui.add_dropdown("Filter: mission", (ANY,), initial_value=ANY)
+        self.f_status = gui.add_dropdown("Filter: status", (ANY, *ALARM_STATUSES),
+                                         initial_value=ANY)
+        self.count = gui.add_markdown("No alarms.")
+        self.pick = gui.add_dropdown("Alarm", ("(none)",), initial_value="(none)")
+        self.fly = gui.add_button("Fly to alarm", icon=viser.Icon.CURRENT_LOCATION)
+        self.new_status = gui.add_dropdown("New status", ALARM_STATUSES,
+                                           initial_value="confirmed")
+        self.note = gui.add_text("Note", "")
+        self.set_status = gui.add_button("Set status")
+        self.history = gui.add_markdown("")
+        self.export = gui.add_button_group("Export", EXPORT_FORMATS)
+        self._labels: dict[str, str] = {}
+
+        for h in (self.f_field, self.f_mission, self.f_status):
+            h.on_update(lambda _: self._mark_dirty())
+
+        @self.pick.on_update
+        def _(_: viser.GuiEvent) -> None:
+            self._show_history()
+
+        @self.fly.on_click
+        def _(ev: viser.GuiEvent) -> None:
+            row = self.rows.get(self._labels.get(self.pick.value, ""))
+            if row is not None and ev.client is not None:
+                cam = ev.client.camera
+                cam.look_at = (row.x, row.y, 0.0)
+                cam.position = (row.x - 1.5, row.y - 1.5, 2.0)
+
+        @self.set_status.on_click
+        def _(_: viser.GuiEvent) -> None:
+            self.apply_status()
+
+        @self.export.on_click
+        def _(ev: viser.GuiEvent) -> None:
+            self.export_to(ev.client, str(ev.target.value))
+
+        self.load_from_db()
+
+    # ------------------------------------------------------------------ data in
+    def load_from_db(self) -> None:
+        rows = {a.id: self._row(a) for a in self.station.db.list_alarms()}
+        with self._lock:
+            self.rows = rows
+        self._mark_dirty()
+
+    def _row(self, a: object) -> AlarmRow:
+        return AlarmRow(a.id, a.robot_id, a.mission_id, getattr(a, "field_id", None),  # type: ignore[attr-defined]
+                        a.x, a.y, a.sigma_m, a.status, a.t)  # type: ignore[attr-defined]
+
+    def ingest(self, rid: str, alarms: list[m.Alarm]) -> int:
+        """Store alarms (idempotent by id) and show them; returns how many were new."""
+        new = 0
+        for a in alarms:
+            if self.station.db.add_alarm(a, field_id=self._field_of(a)):
+                new += 1
+            stored = self.station.db.get_alarm(a.id)
+            with self._lock:
+                self.rows[a.id] = self._row(stored)
+        if alarms:
+            self._mark_dirty()
+        return new
+
+    def _field_of(self, a: m.Alarm) -> int | None:
+        fields = self.station.panels.fields if hasattr(self.station, "panels") else None
+        return fields.draft.field_id if fields is not None else None
+
+    def replay(self, rid: str) -> int:
+        """Ask robot ``rid`` for every alarm after the last one stored; returns how many."""
+        total = 0
+        since = self.station.db.last_alarm_seq(rid)
+        while True:
+            try:
+                rep = self.station.link.call(rid, "alarms", m.AlarmsRequest(
+                    since_seq=since, station=self.station.station_id))
+            except LinkError:
+                return total
+            if not rep.ok or not isinstance(rep, m.AlarmsReply):
+                return total
+            total += self.ingest(rid, rep.alarms)
+            if not rep.more or not rep.alarms:
+                return total
+            since = max(a.seq for a in rep.alarms)
+
+    def _mark_dirty(self) -> None:
+        self._dirty = True
+
+    # ------------------------------------------------------------------ review
+    def filtered(self) -> list[AlarmRow]:
+        with self._lock:
+            rows = list(self.rows.values())
+        f, mi, s = self.f_field.value, self.f_mission.value, self.f_status.value
+        if f != ANY:
+            rows = [r for r in rows if str(r.field_id) == f.split("#")[-1]]
+        if mi != ANY:
+            rows = [r for r in rows if r.mission_id == mi]
+        if s != ANY:
+            rows = [r for r in rows if r.status == s]
+        return sorted(rows, key=lambda r: (r.robot_id, r.t))
+
+    def apply_status(self) -> bool:
+        aid = self._labels.get(self.pick.value)
+        if aid is None:
+            self.history.content = "Select an alarm first."
+            return False
+        try:
+            self.station.db.set_alarm_status(aid, self.new_status.value, self.note.value)
+        except ValueError as e:
+            self.history.content = f"**Not changed:** {e}"
+            return False
+        stored = self.station.db.get_alarm(aid)
+        with self._lock:
+            self.rows[aid] = self._row(stored)
+        self.note.value = ""
+        self._mark_dirty()
+        self._show_history()
+        return True
+
+    def _show_history(self) -> None:
+        aid = self._labels.get(self.pick.value)
+        if aid is None:
+            self.history.content = ""
+            return
+        hist = self.station.db.alarm_history(aid)
+        row = self.rows.get(aid)
+        head = (f"**{aid}** at ({row.x:.3f}, {row.y:.3f}) m ± {row.sigma_m * 1e3:.0f} mm, "
+                f"{row.status}" if row else aid)
+        lines = [head] + [f"- {h.time} → {h.status}: {h.note}" for h in hist]
+        self.history.content = "  \n".join(lines)
+
+    # ------------------------------------------------------------------ export
+    def export_to(self, client: viser.ClientHandle | None, fmt: str) -> None:
+        from db import export
+
+        if client is None:
+            return
+        rows = self.filtered()
+        ids = [r.id for r in rows]
+        try:
+            name, data = export.export_alarms(self.station.db, fmt.lower(), alarm_ids=ids)
+        except ValueError as e:
+            self.station.panels.say(f"**Export failed:** {e}")
+            return
+        client.send_file_download(name, data, save_immediately=True)
+        self.station.panels.say(f"Exported {len(ids)} alarms as {fmt} ({name}).")
+
+    # ------------------------------------------------------------------ refresh
+    def refresh(self) -> None:
+        if not self._dirty:
+            return
+        self._dirty = False
+        with self._lock:
+            rows = list(self.rows.values())
+        fields = sorted({r.field_id for r in rows if r.field_id is not None})
+        missions = sorted({r.mission_id for r in rows if r.mission_id})
+        self.f_field.options = (ANY, *[f"field #{f}" for f in fields])
+        self.f_mission.options = (ANY, *missions)
+        shown = self.filtered()
+        if rows:
+            xy = np.array([(r.x, r.y) for r in rows])
+            self.station.scene.draw_alarms(xy, [r.status for r in rows])
+        else:
+            self.station.scene.draw_alarms(np.zeros((0, 2)), [])
+        self._labels = {
+            f"{r.id} · {r.status} · ({r.x:.2f}, {r.y:.2f})": r.id for r in shown[:LIST_LIMIT]
+        }
+        current = self.pick.value
+        self.pick.options = tuple(self._labels) or ("(none)",)
+        keep = next((k for k, v in self._labels.items()
+                     if v == self._labels.get(current) or k.split(" · ")[0] ==
+                     current.split(" · ")[0]), None)
+        if keep:
+            self.pick.value = keep
+        by_status = {s: sum(r.status == s for r in rows) for s in ALARM_STATUSES}
+        self.count.content = (f"{len(rows)} alarms ({len(shown)} match the filter): " +
+                              ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in
+                                        by_status.items()))

@@ -1,0 +1,348 @@
+"""The station's 3D scene: geometry as pure functions, and ``SceneView`` owning viser handles.
+
+World frame as everywhere (local east/north/up metres from the field datum, yaw
+counter-clockwise from east); viser's scene uses the same axes (z up), so no conversion.
+Pure functions return numpy arrays of line segments ``(N, 2, 3)`` [m] or outlines ``(N, 3)``.
+``SceneView`` methods may be called from any thread (zenoh callbacks update the robot);
+viser serialises the messages.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from robot_server.model import SILO6
+from robot_server.port import BodyPose
+
+ALARM_STATUSES: tuple[str, ...] = ("unconfirmed", "confirmed", "false_alarm", "cleared")
+"""Alarm review states, in the order the operator moves through them."""
+
+ALARM_COLOURS: dict[str, tuple[int, int, int]] = {
+    "unconfirmed": (230, 40, 40),  # red: still dangerous, nobody has looked at it
+    "confirmed": (150, 0, 170),  # purple: a mine, marked for the deminers
+    "false_alarm": (150, 150, 150),  # grey: checked, nothing there
+    "cleared": (40, 170, 60),  # green: removed
+}
+SWEEP_COLOUR = (20, 110, 230)
+TRANSIT_COLOUR = (250, 170, 20)
+FIELD_COLOUR = (30, 30, 30)
+NOGO_COLOUR = (220, 30, 30)
+TRUTH_COLOUR = (0, 200, 120)
+
+
+# ----------------------------------------------------------------------------- geometry
+def outline_segments(polygon: np.ndarray, z: float = 0.0) -> np.ndarray:
+    """Closed outline of a polygon ``(N, 2)`` [m] as ``(N, 2, 3)`` segments at height z."""
+    p = np.asarray(polygon, dtype=float).reshape(-1, 2)
+    if len(p) < 2:
+        return np.zeros((0, 2, 3))
+    a = np.column_stack([p, np.full(len(p), z)])
+    return np.stack([a, np.roll(a, -1, axis=0)], axis=1)
+
+
+def polyline_segments(points: np.ndarray, z: float = 0.0) -> np.ndarray:
+    """Open polyline ``(N, 2)`` [m] as ``(N-1, 2, 3)`` segments at height z."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(p) < 2:
+        return np.zeros((0, 2, 3))
+    a = np.column_stack([p, np.full(len(p), z)])
+    return np.stack([a[:-1], a[1:]], axis=1)
+
+
+def circle_outline(cx: float, cy: float, radius: float, n: int = 24) -> np.ndarray:
+    """``(n, 2)`` points [m] on a circle of ``radius`` about (cx, cy)."""
+    t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([cx + radius * np.cos(t), cy + radius * np.sin(t)])
+
+
+def uncertainty_ellipse(
+    cov_xy: np.ndarray, centre: tuple[float, float], k: float = 2.0, n: int = 48
+) -> np.ndarray:
+    """The k-σ ellipse ``(n, 2)`` [m] of a 2-D position covariance ``cov_xy`` (2, 2) [m²].
+
+    Points ``c + k · V · sqrt(Λ) · u`` on the unit circle u, with ``cov = V Λ Vᵀ``; k = 2 is
+    the 2-σ contour (≈ 86 % of a Gaussian's mass in 2-D). Negative eigenvalues from a
+    numerically indefinite covariance are clipped to zero.
+    """
+    cov = np.asarray(cov_xy, dtype=float).reshape(2, 2)
+    cov = 0.5 * (cov + cov.T)
+    lam, vec = np.linalg.eigh(cov)
+    axes = vec * (k * np.sqrt(np.clip(lam, 0.0, None)))
+    t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    u = np.stack([np.cos(t), np.sin(t)])
+    return (axes @ u).T + np.asarray(centre, dtype=float)
+
+
+def leg_joint_points(robot: SILO6, q: np.ndarray) -> np.ndarray:
+    """Points of each leg's chain ``(6, 4, 3)`` [m, body frame]: hip, femur joint (end of
+    coxa), knee, foot point, from joint angles ``q`` (6, 3) [rad] (conventions of
+    ``robot_server.model``; the foot point is the same as ``forward_kinematics``)."""
+    q = np.asarray(q, dtype=float).reshape(6, 3)
+    q1, q2, q3 = q[:, 0], q[:, 1], q[:, 2]
+    phi = robot.mount_yaws + q1
+    radial = np.column_stack([np.cos(phi), np.sin(phi), np.zeros(6)])
+    up = np.array([0.0, 0.0, 1.0])
+    hip = robot.hips
+    femur_joint = hip + robot.coxa_length * radial
+    knee = (
+        femur_joint
+        + robot.femur_length * np.cos(q2)[:, None] * radial
+        + robot.femur_length * np.sin(q2)[:, None] * up
+    )
+    foot = (
+        knee
+        + robot.tibia_length * np.cos(q2 + q3)[:, None] * radial
+        + robot.tibia_length * np.sin(q2 + q3)[:, None] * up
+        - robot.foot_radius * up
+    )
+    return np.stack([hip, femur_joint, knee, foot], axis=1)
+
+
+def leg_segments_world(robot: SILO6, pose: BodyPose, q: np.ndarray) -> np.ndarray:
+    """The 18 leg links (coxa, femur, tibia of each leg) as ``(18, 2, 3)`` world segments."""
+    chain = pose.to_world(leg_joint_points(robot, q).reshape(-1, 3)).reshape(6, 4, 3)
+    return np.stack([chain[:, :-1], chain[:, 1:]], axis=2).reshape(18, 2, 3)
+
+
+def yaw_wxyz(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion (w, x, y, z) of the ZYX rotation Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return (
+        float(cr * cp * cy + sr * sp * sy),
+        float(sr * cp * cy - cr * sp * sy),
+        float(cr * sp * cy + sr * cp * sy),
+        float(cr * cp * sy - sr * sp * cy),
+    )
+
+
+@dataclass(frozen=True)
+class SweptGrid:
+    """A raster of the ground marking which cells the sensor head has swept.
+
+    ``origin`` (x0, y0) [m] of the lower-left corner, ``cell`` [m], shape (rows = y, cols = x).
+    """
+
+    origin: tuple[float, float]
+    cell: float
+    shape: tuple[int, int]
+
+    @classmethod
+    def covering(cls, polygon: np.ndarray, cell: float = 0.05, pad: float = 0.5) -> SweptGrid:
+        """A grid covering the bounding box of ``polygon`` (N, 2) [m] plus ``pad`` [m]."""
+        p = np.asarray(polygon, dtype=float).reshape(-1, 2)
+        lo, hi = p.min(axis=0) - pad, p.max(axis=0) + pad
+        cols, rows = np.ceil((hi - lo) / cell).astype(int)
+        return cls((float(lo[0]), float(lo[1])), cell, (int(rows), int(cols)))
+
+    def mark(self, mask: np.ndarray, xy: np.ndarray, radius: float) -> None:
+        """Set ``mask`` (rows, cols) True within ``radius`` [m] of each point of ``xy`` (N, 2)."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        r_cells = int(np.ceil(radius / self.cell))
+        oy, ox = np.mgrid[-r_cells : r_cells + 1, -r_cells : r_cells + 1]
+        disk = (ox**2 + oy**2) * self.cell**2 <= radius**2
+        ox, oy = ox[disk], oy[disk]
+        ij = np.floor((xy - np.asarray(self.origin)) / self.cell).astype(int)
+        cols = (ij[:, 0:1] + ox[None]).ravel()
+        rows = (ij[:, 1:2] + oy[None]).ravel()
+        ok = (rows >= 0) & (rows < self.shape[0]) & (cols >= 0) & (cols < self.shape[1])
+        mask[rows[ok], cols[ok]] = True
+
+
+# ----------------------------------------------------------------------------- viser side
+@dataclass(frozen=True)
+class RobotDrawing:
+    """What ``SceneView.draw_robot`` needs of one telemetry sample (world frame, SI)."""
+
+    pose: BodyPose
+    joint_angles: np.ndarray
+    """(6, 3) [rad]."""
+    cov_xy: np.ndarray
+    """(2, 2) [m²] position covariance."""
+    truth: BodyPose | None = None
+
+
+class SceneView:
+    """Owns the station's scene nodes. Every ``draw_*`` replaces what it drew before."""
+
+    def __init__(self, server: viser.ViserServer, robot: SILO6 | None = None) -> None:
+        self.server = server
+        self.robot = robot or SILO6()
+        self._lock = threading.Lock()
+        self._robot_nodes: dict[str, dict[str, object]] = {}
+        self._swept_mask: np.ndarray | None = None
+        self._swept_grid: SweptGrid | None = None
+        self.show_truth = False
+        scene = server.scene
+        scene.set_up_direction("+z")
+        server.initial_camera.position = (-3.0, -5.0, 6.0)
+        server.initial_camera.look_at = (2.0, 1.5, 0.0)
+        self.grid = scene.add_grid(
+            "/terrain/grid", width=20.0, height=20.0, cell_size=0.5, section_size=1.0,
+            position=(0.0, 0.0, -0.001),
+        )
+
+    # ------------------------------------------------------------------ static layers
+    def draw_field(
+        self,
+        boundary: np.ndarray | None,
+        nogo: Sequence[np.ndarray] = (),
+        forbidden: Sequence[tuple[float, float, float]] = (),
+    ) -> None:
+        """Field boundary (N, 2), no-go polygons and forbidden discs (x, y, radius) [m]."""
+        scene = self.server.scene
+        if boundary is None or len(boundary) < 2:
+            scene.add_line_segments("/field/boundary", np.zeros((0, 2, 3)), FIELD_COLOUR)
+        else:
+            scene.add_line_segments(
+                "/field/boundary", outline_segments(boundary, 0.002), FIELD_COLOUR,
+                thickness=0.03,
+            )
+            b = np.asarray(boundary, dtype=float)
+            lo, hi = b.min(axis=0), b.max(axis=0)
+            c = (lo + hi) / 2
+            size = float(max(hi - lo)) + 6.0
+            span = float(max(hi - lo))
+            self.server.initial_camera.look_at = (float(c[0]), float(c[1]), 0.0)
+            self.server.initial_camera.position = (
+                float(c[0]) - 0.6 * span - 1.0, float(c[1]) - 1.2 * span - 2.0, span + 3.0
+            )
+            self.grid = scene.add_grid(
+                "/terrain/grid", width=size, height=size, cell_size=0.5, section_size=1.0,
+                position=(float(c[0]), float(c[1]), -0.001),
+            )
+        segs = [outline_segments(p, 0.003) for p in nogo if len(p) >= 2]
+        segs += [outline_segments(circle_outline(x, y, r), 0.003) for x, y, r in forbidden]
+        scene.add_line_segments(
+            "/field/nogo", np.concatenate(segs) if segs else np.zeros((0, 2, 3)), NOGO_COLOUR,
+            thickness=0.02,
+        )
+
+    def draw_vertices(self, points: np.ndarray) -> None:
+        """The vertices being entered (N, 2) [m], as dots joined by a dashed-looking line."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        xyz = np.column_stack([p, np.full(len(p), 0.01)]) if len(p) else np.zeros((0, 3))
+        self.server.scene.add_point_cloud(
+            "/field/draft_pts", xyz, colors=(255, 120, 0), point_size=0.08,
+            point_shape="circle",
+        )
+        self.server.scene.add_line_segments(
+            "/field/draft", polyline_segments(p, 0.01), (255, 120, 0), thickness=0.015
+        )
+
+    def draw_path(self, sweep: Sequence[np.ndarray], transit: Sequence[np.ndarray]) -> None:
+        """The planned path: sweeping segments solid blue and thick, transits thin orange."""
+        def cat(parts: Sequence[np.ndarray], z: float) -> np.ndarray:
+            segs = [polyline_segments(p, z) for p in parts if len(p) >= 2]
+            return np.concatenate(segs) if segs else np.zeros((0, 2, 3))
+
+        scene = self.server.scene
+        scene.add_line_segments("/path/sweep", cat(sweep, 0.004), SWEEP_COLOUR, thickness=0.03)
+        scene.add_line_segments(
+            "/path/transit", cat(transit, 0.005), TRANSIT_COLOUR, thickness=0.012
+        )
+
+    def draw_alarms(self, xy: np.ndarray, statuses: Sequence[str]) -> None:
+        """All alarms as one point cloud (cheap with 10⁴ alarms), coloured by status."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        colours = np.array([ALARM_COLOURS.get(s, (255, 0, 255)) for s in statuses], np.uint8)
+        self.server.scene.add_point_cloud(
+            "/alarms", np.column_stack([xy, np.full(len(xy), 0.02)]),
+            colors=colours.reshape(-1, 3) if len(xy) else np.zeros((0, 3), np.uint8),
+            point_size=0.06, point_shape="diamond",
+        )
+
+    def draw_footholds(self, xyz: np.ndarray) -> None:
+        """Recent footholds (N, 3) [m, world]."""
+        self.server.scene.add_point_cloud(
+            "/robot_footholds", np.asarray(xyz, dtype=float).reshape(-1, 3),
+            colors=(110, 70, 30), point_size=0.04, point_shape="circle",
+        )
+
+    # ------------------------------------------------------------------ swept area
+    def reset_swept(self, boundary: np.ndarray | None) -> None:
+        """Start a new swept-area raster over the field (cleared)."""
+        if boundary is None or len(boundary) < 3:
+            self._swept_grid, self._swept_mask = None, None
+            return
+        self._swept_grid = SweptGrid.covering(boundary)
+        self._swept_mask = np.zeros(self._swept_grid.shape, dtype=bool)
+        self._push_swept()
+
+    def mark_swept(self, xy: np.ndarray, swath: float) -> None:
+        """Mark the ground within swath/2 [m] of the sensor-head positions ``xy`` (N, 2)."""
+        if self._swept_grid is None or self._swept_mask is None:
+            return
+        self._swept_grid.mark(self._swept_mask, xy, swath / 2)
+        self._push_swept()
+
+    def _push_swept(self) -> None:
+        g, m = self._swept_grid, self._swept_mask
+        assert g is not None and m is not None
+        rgba = np.zeros((*m.shape, 4), np.uint8)
+        rgba[m] = (60, 160, 255, 90)
+        rows, cols = m.shape
+        w, h = cols * g.cell, rows * g.cell
+        # The image's first row is its top: flip so row 0 (south) is drawn at the bottom.
+        self.server.scene.add_image(
+            "/swept", rgba[::-1], render_width=w, render_height=h,
+            position=(g.origin[0] + w / 2, g.origin[1] + h / 2, 0.001), format="png",
+            cast_shadow=False, receive_shadow=False,
+        )
+
+    # ------------------------------------------------------------------ robots
+    def draw_robot(self, rid: str, d: RobotDrawing, selected: bool) -> None:
+        """Body box, legs at their joint angles, 2-σ ellipse; optionally the true pose."""
+        scene = self.server.scene
+        r = self.robot
+        p = d.pose
+        base = f"/robots/{rid}"
+        with self._lock:
+            nodes = self._robot_nodes.get(rid)
+            if nodes is None:
+                colour = (60, 60, 200) if selected else (120, 120, 120)
+                nodes = {
+                    "body": scene.add_box(
+                        f"{base}/body", color=colour,
+                        dimensions=(r.body_length, r.body_width_centre, r.body_height * 0.5),
+                    ),
+                    "label": scene.add_label(f"{base}/body/label", rid, position=(0, 0, 0.3)),
+                    "truth": scene.add_box(
+                        f"{base}/truth", color=TRUTH_COLOUR, wireframe=True,
+                        dimensions=(r.body_length, r.body_width_centre, r.body_height * 0.5),
+                        visible=False,
+                    ),
+                }
+                self._robot_nodes[rid] = nodes
+        body = nodes["body"]
+        body.position = (p.x, p.y, p.z)  # type: ignore[attr-defined]
+        body.wxyz = yaw_wxyz(p.roll, p.pitch, p.yaw)  # type: ignore[attr-defined]
+        scene.add_line_segments(
+            f"{base}/legs", leg_segments_world(r, p, d.joint_angles), (40, 40, 40),
+            thickness=0.02,
+        )
+        ell = uncertainty_ellipse(d.cov_xy, (p.x, p.y), k=2.0)
+        scene.add_line_segments(
+            f"{base}/sigma2", outline_segments(ell, 0.006), (200, 0, 200), thickness=0.01
+        )
+        truth = nodes["truth"]
+        if d.truth is not None and self.show_truth:
+            t = d.truth
+            truth.position = (t.x, t.y, t.z)  # type: ignore[attr-defined]
+            truth.wxyz = yaw_wxyz(t.roll, t.pitch, t.yaw)  # type: ignore[attr-defined]
+            truth.visible = True  # type: ignore[attr-defined]
+        else:
+            truth.visible = False  # type: ignore[attr-defined]
+
+    def set_selected(self, rid: str | None) -> None:
+        """Colour the selected robot blue, the others grey."""
+        with self._lock:
+            for name, nodes in self._robot_nodes.items():
+                colour = (60, 60, 200) if name == rid else (120, 120, 120)
+                nodes["body"].color = colour  # type: ignore[attr-defined]

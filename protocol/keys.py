@@ -1,0 +1,199 @@
+"""Every Zenoh key expression of DYLEMA, in one place (DESIGN "Zenoh key space", contract).
+
+Each key is described by a ``KeySpec``: its expression (``<rid>`` = robot id, ``<id>`` = alarm
+id, ``<verb>`` = RPC verb, ``<sid>`` = station id), the payload type (a ``protocol.messages``
+Struct, JSON-encoded by ``protocol.codec``), who publishes it, how often, and what it carries.
+``python -m protocol.reference`` prints this table as ``docs/protocol.md``.
+
+Build keys with the functions here (``state(rid)``, ``rpc(rid, "mission.load")``, …) rather
+than by string formatting, so that a robot id that would break the key space is refused.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+PREFIX = "dylema"
+ROBOT_ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+"""Robot and station ids: letters, digits, ``_`` and ``-`` (never ``/ * $ ? #``)."""
+
+
+@dataclass(frozen=True)
+class KeySpec:
+    """One key expression of the contract."""
+
+    expr: str
+    payload: str
+    publisher: str
+    rate: str
+    description: str
+    reliability: str = "reliable"
+
+
+VERBS: tuple[str, ...] = (
+    "mission.load",
+    "mission.start",
+    "mission.pause",
+    "mission.resume",
+    "mission.abort",
+    "estop",
+    "mode",
+    "alarms",
+    "config",
+)
+"""The RPC verbs a robot serves under ``dylema/robot/<rid>/rpc/<verb>``."""
+
+KEYS: tuple[KeySpec, ...] = (
+    KeySpec(
+        "dylema/robot/<rid>/alive",
+        "(liveliness token, no payload)",
+        "robot server",
+        "while the robot server runs",
+        "Stations discover robots by subscribing to the liveliness of `dylema/robot/*/alive` "
+        "(with history); the token disappears when the robot's session ends.",
+    ),
+    KeySpec(
+        "dylema/robot/<rid>/state",
+        "RobotState",
+        "robot server",
+        "10 Hz (configurable 1–20 Hz)",
+        "Telemetry: pose estimate [m, rad] + covariance (x, y, yaw), gait mode, crab angle "
+        "[rad], speed [m/s], yaw rate [rad/s], stability margin [m], kinematic margin "
+        "[m or rad], legs (world foot points [m], support/transfer phase, joint angles [rad]), "
+        "DGPS fix quality + HDOP, mission progress, safety state + reason, true pose (sim).",
+        "best effort (latest value wins)",
+    ),
+    KeySpec(
+        "dylema/robot/<rid>/alarm/<id>",
+        "Alarm",
+        "robot server",
+        "on detection",
+        "One detector alarm, id `<rid>-<seq>`; written to the robot's SQLite outbox before it "
+        "is published; replay with the `alarms` RPC.",
+    ),
+    KeySpec(
+        "dylema/robot/<rid>/event",
+        "Event",
+        "robot server",
+        "on change",
+        "Human-readable events with a machine code (e.g. `dgps_lost`, "
+        "`stopped:localization`, `mission_done`).",
+    ),
+    KeySpec(
+        "dylema/robot/<rid>/cmd/teleop",
+        "TeleopCommand",
+        "station",
+        "5–20 Hz while the operator drives",
+        "Teleoperation stream: crab angle [rad], speed [m/s], yaw rate [rad/s], gait mode. "
+        "The robot stops when no command arrives for 0.5 s (deadman).",
+    ),
+    KeySpec(
+        "dylema/robot/<rid>/rpc/<verb>",
+        "<Verb>Request → <Verb>Reply",
+        "robot server (queryable); stations query",
+        "on demand",
+        "Queryables: " + ", ".join(f"`{v}`" for v in VERBS) + ". Every reply carries "
+        "`{ok, error: {code, message}}`; a malformed request gets `ok: false` and an error "
+        "naming the field.",
+    ),
+    KeySpec(
+        "dylema/station/<sid>/alive",
+        "(liveliness token, no payload)",
+        "station",
+        "while the station runs",
+        "Robots watch `dylema/station/*/alive` to detect the station link: when the last "
+        "station token disappears during a mission the robot applies its link-loss policy "
+        "(pause by default). Extension of the DESIGN key space (additive).",
+    ),
+)
+
+
+class InvalidKey(ValueError):
+    """A robot id, alarm id or verb that cannot be used in a key expression."""
+
+
+def check_id(name: str, value: str) -> str:
+    """``value`` if it is a valid robot/station/alarm id, else ``ValueError`` naming ``name``."""
+    if not isinstance(value, str) or not ROBOT_ID_RE.match(value):
+        raise InvalidKey(f"{name} {value!r} is not a valid id (letters, digits, '_', '-'; 1–64)")
+    return value
+
+
+def alive(rid: str) -> str:
+    """Liveliness token key of robot ``rid``."""
+    return f"{PREFIX}/robot/{check_id('robot id', rid)}/alive"
+
+
+def state(rid: str) -> str:
+    """Telemetry key of robot ``rid`` (payload ``RobotState``)."""
+    return f"{PREFIX}/robot/{check_id('robot id', rid)}/state"
+
+
+def alarm(rid: str, alarm_id: str) -> str:
+    """Key of one alarm (payload ``Alarm``)."""
+    return f"{PREFIX}/robot/{check_id('robot id', rid)}/alarm/{check_id('alarm id', alarm_id)}"
+
+
+def alarms(rid: str) -> str:
+    """Wildcard over every alarm of robot ``rid``."""
+    return f"{PREFIX}/robot/{check_id('robot id', rid)}/alarm/*"
+
+
+def event(rid: str) -> str:
+    """Event key of robot ``rid`` (payload ``Event``)."""
+    return f"{PREFIX}/robot/{check_id('robot id', rid)}/event"
+
+
+def teleop(rid: str) -> str:
+    """Teleoperation stream key of robot ``rid`` (payload ``TeleopCommand``)."""
+    return f"{PREFIX}/robot/{check_id('robot id', rid)}/cmd/teleop"
+
+
+def rpc(rid: str, verb: str) -> str:
+    """Queryable key of RPC ``verb`` on robot ``rid``; the verb need not be known (the robot
+    answers unknown verbs with an ``unknown_verb`` error)."""
+    if not isinstance(verb, str) or not re.match(r"^[a-z][a-z0-9_.]{0,63}$", verb):
+        raise InvalidKey(f"verb {verb!r} is not a valid verb name")
+    return f"{PREFIX}/robot/{check_id('robot id', rid)}/rpc/{verb}"
+
+
+def rpc_all(rid: str) -> str:
+    """Wildcard over every RPC of robot ``rid`` (what the robot's queryable declares)."""
+    return f"{PREFIX}/robot/{check_id('robot id', rid)}/rpc/*"
+
+
+def station_alive(sid: str) -> str:
+    """Liveliness token key of station ``sid``."""
+    return f"{PREFIX}/station/{check_id('station id', sid)}/alive"
+
+
+ALL_ROBOTS_ALIVE = f"{PREFIX}/robot/*/alive"
+ALL_ROBOTS_STATE = f"{PREFIX}/robot/*/state"
+ALL_ROBOTS_EVENTS = f"{PREFIX}/robot/*/event"
+ALL_ROBOTS_ALARMS = f"{PREFIX}/robot/*/alarm/*"
+ALL_STATIONS_ALIVE = f"{PREFIX}/station/*/alive"
+
+
+def robot_id_of(key: str) -> str | None:
+    """The robot id in a ``dylema/robot/<rid>/…`` key, or None for any other key."""
+    parts = str(key).split("/")
+    if len(parts) >= 3 and parts[0] == PREFIX and parts[1] == "robot":
+        return parts[2] if ROBOT_ID_RE.match(parts[2]) else None
+    return None
+
+
+def station_id_of(key: str) -> str | None:
+    """The station id in a ``dylema/station/<sid>/alive`` key, or None."""
+    parts = str(key).split("/")
+    if len(parts) == 4 and parts[0] == PREFIX and parts[1] == "station" and parts[3] == "alive":
+        return parts[2] if ROBOT_ID_RE.match(parts[2]) else None
+    return None
+
+
+def verb_of(key: str) -> str | None:
+    """The verb of a ``dylema/robot/<rid>/rpc/<verb>`` key, or None."""
+    parts = str(key).split("/")
+    if len(parts) == 5 and parts[0] == PREFIX and parts[1] == "robot" and parts[3] == "rpc":
+        return parts[4]
+    return None

@@ -1,0 +1,403 @@
+"""The messages of the DYLEMA wire protocol (DESIGN "Zenoh key space", contract).
+
+Every message is a ``msgspec.Struct`` encoded as JSON by ``protocol.codec`` (so a station in
+any language can read it) and carries ``schema`` (the protocol version, ``SCHEMA_VERSION``).
+Units are SI (m, s, rad); positions are local east/north/up metres from the field datum and
+yaw is counter-clockwise from east. Requests (station → robot) refuse unknown fields so that a
+misspelt field is reported instead of silently ignored; robot → station messages accept
+unknown fields so that older stations can read newer robots.
+
+RPC replies all derive from ``Reply``: ``{ok, error: {code, message}}`` plus the verb's
+fields. Error codes are listed in ``ErrorCode``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import msgspec
+
+SCHEMA_VERSION = 1
+"""Version of this protocol; bumped on any incompatible change."""
+
+MAX_SPEED_MPS = 0.1
+"""Highest body speed a request may ask [m/s] (SPEC: both margins reach 0 above ~0.08 m/s)."""
+MAX_YAW_RATE = 0.5
+"""Highest yaw rate a request may ask [rad/s]."""
+
+Schema = Annotated[int, msgspec.Meta(ge=1, le=1_000_000, description="protocol version")]
+Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
+"""A finite coordinate [m] (JSON has no NaN; this also refuses ±1e999)."""
+Angle = Annotated[float, msgspec.Meta(ge=-math.pi, le=math.pi)]
+Speed = Annotated[float, msgspec.Meta(ge=0.0, le=MAX_SPEED_MPS)]
+YawRate = Annotated[float, msgspec.Meta(ge=-MAX_YAW_RATE, le=MAX_YAW_RATE)]
+Ident = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+Seq = Annotated[int, msgspec.Meta(ge=0, le=2**53)]
+GaitModeName = Literal["crab", "circular", "spin"]
+LocalizationName = Literal["ekf", "dr1", "dr2", "odometry", "truth"]
+Point2 = tuple[Finite, Finite]
+
+
+def _check_schema(schema: int) -> None:
+    if schema > SCHEMA_VERSION:
+        raise ValueError(
+            f"schema: unsupported protocol version {schema} (this side speaks {SCHEMA_VERSION})"
+        )
+
+
+class _Request(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Base of every station → robot message."""
+
+    schema: Schema = SCHEMA_VERSION
+    station: Ident | None = None
+    """Id of the station sending the request (for the log and the link-loss policy)."""
+
+    def __post_init__(self) -> None:
+        _check_schema(self.schema)
+
+
+class _Message(msgspec.Struct, kw_only=True):
+    """Base of every robot → station message."""
+
+    schema: Schema = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        _check_schema(self.schema)
+
+
+# --------------------------------------------------------------------------------------------
+# Telemetry
+# --------------------------------------------------------------------------------------------
+
+
+class Pose(msgspec.Struct, kw_only=True):
+    """Body pose, world frame: x, y, z [m]; roll, pitch, yaw [rad] (ZYX, yaw from east)."""
+
+    x: float
+    y: float
+    z: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+
+
+class LegState(msgspec.Struct, kw_only=True):
+    """One leg: ``name`` (FL FR ML MR RL RR), ``phase`` (support/lift/move/descend/wait),
+    ``support`` (carrying the body), ``foot`` world point [m] (estimated), ``joints`` [rad]."""
+
+    name: str
+    phase: str
+    support: bool
+    foot: tuple[float, float, float]
+    joints: tuple[float, float, float]
+
+
+class MissionProgress(msgspec.Struct, kw_only=True):
+    """Where the mission stands: ``segment`` index of ``segments``, ``progress`` in [0, 1]
+    (fraction of path length done), ``done``."""
+
+    mission_id: str
+    kind: Literal["path", "coverage"]
+    segment: int
+    segments: int
+    progress: float
+    done: bool = False
+
+
+class SafetyInfo(msgspec.Struct, kw_only=True):
+    """The safety state machine (``robot_server.safety.SafetyState``): ``state`` one of idle,
+    teleop, mission, paused, stopped, estopped; ``reason`` why it is paused/stopped/estopped
+    (``robot_server.safety.Reason``; "none" otherwise); ``since`` [s] uptime (wall clock) it
+    entered the state; ``tick`` control tick it entered the state; ``detail`` free text."""
+
+    state: str
+    reason: str = "none"
+    since: float = 0.0
+    tick: int = 0
+    detail: str = ""
+    link_policy: str = "pause"
+    stations: int = 0
+
+
+class RobotState(_Message, kw_only=True):
+    """Telemetry of one robot (key ``dylema/robot/<rid>/state``).
+
+    - ``t`` [s] robot clock, ``tick`` control tick count, ``seq`` message counter.
+    - ``pose`` the estimate the controller trusts; ``cov`` (3×3 row-major, 9 floats) its
+      covariance over (x [m], y [m], yaw [rad]); ``localization`` which estimator.
+    - ``gait`` gait mode; ``crab_angle`` [rad]; ``speed`` [m/s]; ``yaw_rate`` [rad/s]: the
+      command applied this tick; ``body_speed`` [m/s] the speed the gait actually applied.
+    - ``stability_margin`` ME [m] (Def. 2.9); ``kinematic_margin`` C [m or rad] (eq. 3.17);
+      ``stop_reason`` the gait's speed gate (``StopReason``).
+    - ``legs`` six ``LegState``; ``fix_quality`` GGA fix quality (0 none … 4 RTK fixed),
+      ``hdop`` (None without a fix); ``mission`` progress or None; ``safety``.
+    - ``true_pose`` the simulator's truth (None on a real robot).
+    - ``uptime`` [s] wall clock since the robot server started: the clock of the safety
+      machine (``safety.since``) and of ``last_teleop_t``, the arrival of the last accepted
+      teleop command (None if never).
+    """
+
+    robot_id: str
+    t: float
+    tick: int
+    seq: int
+    pose: Pose
+    cov: tuple[float, ...]
+    localization: str
+    gait: str
+    crab_angle: float
+    speed: float
+    yaw_rate: float
+    body_speed: float
+    stability_margin: float
+    kinematic_margin: float
+    stop_reason: str
+    legs: tuple[LegState, ...]
+    fix_quality: int
+    hdop: float | None
+    mission: MissionProgress | None
+    safety: SafetyInfo
+    true_pose: Pose | None = None
+    last_teleop_t: float | None = None
+    uptime: float = 0.0
+
+
+class Datum(msgspec.Struct, kw_only=True):
+    """The field datum: UTM zone ``epsg`` and the local origin ``easting``/``northing`` [m]."""
+
+    epsg: Annotated[int, msgspec.Meta(ge=1024, le=999999)]
+    easting: float
+    northing: float
+
+
+class Alarm(_Message, kw_only=True):
+    """One detector alarm (key ``dylema/robot/<rid>/alarm/<id>``), as stored in the outbox.
+
+    ``id`` = ``"<robot_id>-<seq>"``; ``seq`` increases by one per alarm of this robot;
+    ``t`` [s] robot clock; ``x``, ``y`` [m] local frame (estimated position of the detector
+    head), ``sigma_m`` [m] 1-σ position uncertainty; ``signal`` detector signal (normalised,
+    ≥ 0); ``fix_quality``/``hdop`` of the DGPS at the time; ``datum`` to convert to UTM/WGS84.
+    """
+
+    id: str
+    seq: Seq
+    t: float
+    robot_id: Ident
+    mission_id: str | None
+    x: Finite
+    y: Finite
+    sigma_m: Annotated[float, msgspec.Meta(ge=0.0, le=1e6)]
+    signal: Annotated[float, msgspec.Meta(ge=0.0, le=1e9)]
+    fix_quality: Annotated[int, msgspec.Meta(ge=0, le=9)]
+    hdop: float | None
+    datum: Datum | None
+
+
+class Event(_Message, kw_only=True):
+    """A human-readable event (key ``dylema/robot/<rid>/event``): ``code`` machine-readable
+    (``dgps_lost``, ``stopped:localization``, ``mission_done``, …), ``text`` for the operator,
+    ``level`` info/warning/error; ``seq`` per-robot counter; ``t`` [s] robot clock."""
+
+    robot_id: str
+    t: float
+    seq: int
+    level: Literal["info", "warning", "error"]
+    code: str
+    text: str
+
+
+# --------------------------------------------------------------------------------------------
+# Teleoperation
+# --------------------------------------------------------------------------------------------
+
+
+class TeleopCommand(_Request, kw_only=True):
+    """One teleoperation command (key ``dylema/robot/<rid>/cmd/teleop``), to be repeated at
+    5–20 Hz: ``crab_angle`` α [rad] relative to the body x axis (CCW), ``speed`` [m/s],
+    ``yaw_rate`` [rad/s] CCW, ``mode`` gait, ``seq`` increasing per station (older or repeated
+    commands are dropped). A zero command keeps the deadman alive and holds the robot still."""
+
+    seq: Seq
+    crab_angle: Angle = 0.0
+    speed: Speed = 0.0
+    yaw_rate: YawRate = 0.0
+    mode: GaitModeName = "crab"
+
+
+# --------------------------------------------------------------------------------------------
+# RPC
+# --------------------------------------------------------------------------------------------
+
+ErrorCode = Literal[
+    "bad_json",  # the payload is not JSON (or not UTF-8)
+    "invalid",  # a field is missing, of the wrong type, out of range or unknown
+    "unsupported_schema",  # the request's schema version is newer than the robot's
+    "unknown_verb",  # no such RPC
+    "rejected",  # valid request refused in the current state (e.g. start without a mission)
+    "internal",  # the robot failed to carry out a valid request
+]
+
+
+class ErrorInfo(msgspec.Struct, kw_only=True):
+    """Why a request failed: ``code`` (``ErrorCode``) and ``message`` naming the problem
+    (the JSON path of the offending field, e.g. ``$.mission.points[2][0]``)."""
+
+    code: str
+    message: str
+
+
+class Reply(_Message, kw_only=True):
+    """Base of every RPC reply: ``ok`` and, when not ok, ``error``."""
+
+    ok: bool
+    error: ErrorInfo | None = None
+
+
+class PathMission(msgspec.Struct, tag="path", tag_field="type", forbid_unknown_fields=True):
+    """Follow a polyline: ``points`` [[x, y], …] [m], local frame, at least 2, no two equal
+    consecutive points."""
+
+    points: Annotated[list[Point2], msgspec.Meta(min_length=2, max_length=100_000)]
+
+    def __post_init__(self) -> None:
+        for i in range(1, len(self.points)):
+            (x0, y0), (x1, y1) = self.points[i - 1], self.points[i]
+            if math.hypot(x1 - x0, y1 - y0) < 1e-6:
+                raise ValueError(f"mission.points[{i}] repeats the previous point")
+
+
+class CoverageMission(
+    msgspec.Struct, tag="coverage", tag_field="type", forbid_unknown_fields=True
+):
+    """Cover a field: ``field`` polygon [[x, y], …] [m] (≥ 3 vertices) swept in parallel
+    passes ``swath_m`` [m] apart (the detector's swath); ``angle_deg`` pass direction [deg,
+    counter-clockwise from east] (None = the planner picks the shortest path); ``obstacles``
+    polygons the body must avoid. Planned by ``robot_server.planning.coverage.plan_coverage``
+    from the robot's position."""
+
+    field: Annotated[list[Point2], msgspec.Meta(min_length=3, max_length=10_000)]
+    swath_m: Annotated[float, msgspec.Meta(gt=0.05, le=10.0)] = 0.75
+    angle_deg: Annotated[float, msgspec.Meta(ge=-360.0, le=360.0)] | None = None
+    obstacles: list[Annotated[list[Point2], msgspec.Meta(min_length=3)]] = []
+
+
+class MissionLoadRequest(_Request, kw_only=True):
+    """``mission.load``: a path or coverage mission, its speed ``speed_mps`` [m/s] (0, 0.1]
+    and an optional ``mission_id`` (generated when absent). Refused while a mission runs."""
+
+    mission: PathMission | CoverageMission
+    speed_mps: Annotated[float, msgspec.Meta(gt=0.0, le=MAX_SPEED_MPS)] = 0.05
+    mission_id: Ident | None = None
+
+
+class MissionLoadReply(Reply, kw_only=True):
+    """``mission.load`` answer: the id, the number of path segments and the path length [m]
+    the robot will follow, and the path itself (local frame) for display."""
+
+    mission_id: str | None = None
+    segments: int = 0
+    length_m: float = 0.0
+    path: list[tuple[float, float]] = []
+
+
+class MissionControlRequest(_Request, kw_only=True):
+    """``mission.start`` / ``.pause`` / ``.resume`` / ``.abort``; ``mission_id`` if given must
+    match the loaded mission."""
+
+    mission_id: Ident | None = None
+
+
+class EstopRequest(_Request, kw_only=True):
+    """``estop``: ``action`` "engage" (any station, any time; latched) or "reset"."""
+
+    action: Literal["engage", "reset"] = "engage"
+
+
+class ModeRequest(_Request, kw_only=True):
+    """``mode``: change the link-loss policy ("pause": the mission pauses when the last station
+    disappears; "continue": it goes on autonomously). Absent fields are left unchanged; an
+    empty request just reads the mode."""
+
+    link_policy: Literal["pause", "continue"] | None = None
+
+
+class ModeReply(Reply, kw_only=True):
+    """``mode`` answer: the policy in force."""
+
+    link_policy: str = "pause"
+
+
+class ConfigRequest(_Request, kw_only=True):
+    """``config``: read (empty request) or change safety parameters; absent fields unchanged.
+
+    ``deadman_s`` [s] teleop deadman (0.1–5); ``localization_budget_m`` [m] largest 1-σ
+    position uncertainty allowed in a mission; ``stall_timeout_s`` [s] how long the gait may
+    hold the body at the stability floor before the robot stops; ``state_rate_hz`` [Hz]."""
+
+    deadman_s: Annotated[float, msgspec.Meta(ge=0.1, le=5.0)] | None = None
+    localization_budget_m: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] | None = None
+    stall_timeout_s: Annotated[float, msgspec.Meta(ge=0.5, le=600.0)] | None = None
+    state_rate_hz: Annotated[float, msgspec.Meta(ge=1.0, le=20.0)] | None = None
+
+
+class ConfigReply(Reply, kw_only=True):
+    """``config`` answer: every parameter in force."""
+
+    deadman_s: float = 0.0
+    localization_budget_m: float = 0.0
+    stall_timeout_s: float = 0.0
+    state_rate_hz: float = 0.0
+    control_period_s: float = 0.0
+
+
+class AlarmsRequest(_Request, kw_only=True):
+    """``alarms``: replay every alarm with ``seq > since_seq`` (oldest first), at most
+    ``limit``."""
+
+    since_seq: Annotated[int, msgspec.Meta(ge=-1, le=2**53)] = 0
+    limit: Annotated[int, msgspec.Meta(ge=1, le=10_000)] = 1000
+
+
+class AlarmsReply(Reply, kw_only=True):
+    """``alarms`` answer: the alarms, the robot's highest ``last_seq`` and ``more`` when
+    ``limit`` cut the list (ask again from the last seq received)."""
+
+    alarms: list[Alarm] = []
+    last_seq: int = 0
+    more: bool = False
+
+
+class StatusReply(Reply, kw_only=True):
+    """Answer of the mission-control and estop verbs: the safety state after the request and
+    the mission progress."""
+
+    safety: SafetyInfo | None = None
+    mission: MissionProgress | None = None
+
+
+REQUESTS: dict[str, type[_Request]] = {
+    "mission.load": MissionLoadRequest,
+    "mission.start": MissionControlRequest,
+    "mission.pause": MissionControlRequest,
+    "mission.resume": MissionControlRequest,
+    "mission.abort": MissionControlRequest,
+    "estop": EstopRequest,
+    "mode": ModeRequest,
+    "alarms": AlarmsRequest,
+    "config": ConfigRequest,
+}
+"""Request type of each RPC verb (``protocol.keys.VERBS``)."""
+
+REPLIES: dict[str, type[Reply]] = {
+    "mission.load": MissionLoadReply,
+    "mission.start": StatusReply,
+    "mission.pause": StatusReply,
+    "mission.resume": StatusReply,
+    "mission.abort": StatusReply,
+    "estop": StatusReply,
+    "mode": ModeReply,
+    "alarms": AlarmsReply,
+    "config": ConfigReply,
+}
+"""Reply type of each RPC verb."""

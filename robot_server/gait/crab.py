@@ -1,0 +1,96 @@
+"""Lift-off planner (thesis 3.7) and body motion planner (3.8) of the crab gait.
+
+Pure functions on body-frame foot positions; the state machine lives in ``free_gait``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot_server.gait.params import GaitParams
+from robot_server.gait.stability import stability_margin, transfer_points
+from robot_server.gait.transfer import kinematic_time
+from robot_server.model import TRIPODS
+
+
+def feet_velocity(points: np.ndarray, twist: np.ndarray) -> np.ndarray:
+    """Body-frame velocity (..., 3) [m/s] of world-fixed points (..., 3) when the body moves
+    with ``twist`` (vx, vy, vz, wx, wy, wz) [m/s, rad/s]: −(v + ω × p) (3.8, last paragraph)."""
+    p = np.asarray(points, dtype=float)
+    wx, wy, wz = twist[3], twist[4], twist[5]
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    # ω × p written out: np.cross costs more than the rest of a gait step on (6, 3) arrays.
+    cross = np.stack([wy * z - wz * y, wz * x - wx * z, wx * y - wy * x], axis=-1)
+    return -(twist[:3] + cross)
+
+
+def vertical_speed(support: np.ndarray, params: GaitParams, height: float) -> float:
+    """V_BV = Kp_vv (H_m − Z_pm) [m/s] (eq. 3.18), Z_pm = mean height of the hip plane above
+    the supporting feet ``support`` (K, 3) [m, body frame], H_m = ``height`` [m]."""
+    if not len(support):
+        return 0.0
+    z_pm = -float(np.mean(support[:, 2]))
+    return params.kp_vv * (height - z_pm)
+
+
+def levelling_rates(roll: float, pitch: float, params: GaitParams) -> tuple[float, float]:
+    """Body roll/pitch rates (ω_x, ω_y) [rad/s] = (−Kp θ, −Kp φ) (eq. 3.19) from the
+    inclinometer's roll θ and pitch φ [rad]."""
+    return -params.kp_level * roll, -params.kp_level * pitch
+
+
+def inside_volumes(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, z_lo: np.ndarray,
+                   z_hi: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """True (K,) where the feet (K, 3) lie inside their legs' work volumes (K bounds)."""
+    p = np.asarray(points, dtype=float)
+    return (np.all((p[:, :2] >= lo - tol) & (p[:, :2] <= hi + tol), axis=-1)
+            & (p[:, 2] >= z_lo - tol) & (p[:, 2] <= z_hi + tol))
+
+
+@dataclass(frozen=True)
+class LiftDecision:
+    """What the lift-off planner decided: ``tripod`` to lift (0/1) or None, and which
+    ``condition`` fired (1 = L = 0, 2 = kinematic travel exhausted, 0 = spinning rule,
+    -1 = blocked by the stability margin)."""
+
+    tripod: int | None
+    condition: int
+    L: float = 0.0
+
+
+def plan_lift(
+    feet: np.ndarray, lo: np.ndarray, hi: np.ndarray, v: np.ndarray, omega: float,
+    spin: bool, params: GaitParams,
+) -> LiftDecision:
+    """Lift-off planner (3.7), called while both tripods support.
+
+    The tripod with the smaller kinematic travel lifts when (condition 1) the CoG reaches the
+    start-of-transfer point of the other tripod, L(P_D, P_C, P_T, R_e) <= 0, or (condition 2)
+    its own kinematic travel is used up — in both cases only if the other tripod alone keeps
+    ME > ME_min. The spinning gait lifts it at once (3.10.2). If the tripod that should lift
+    cannot (the other's ME too small) but the other can, that one lifts instead, so the robot
+    never locks itself in place. ``feet`` (6, 3) body frame; ``lo``/``hi`` (6, 2) walls.
+    """
+    kin = kinematic_time(feet[:, :2], lo, hi, v, omega, params)
+    k_trip = [float(kin[list(t)].min()) for t in TRIPODS]
+    me_other = [stability_margin(feet[list(TRIPODS[1 - i])]) for i in (0, 1)]
+    x = int(np.argmin(k_trip))
+    speed = float(np.hypot(*v))
+    if spin or speed < 1e-9:
+        fire, cond, ell = True, 0, 0.0
+    else:
+        r_e = speed * params.transfer_time
+        y_feet = feet[list(TRIPODS[1 - x]), :2][None]
+        ell = float(transfer_points(y_feet, v / speed, r_e).L[0])
+        cond1 = ell <= 0.0
+        cond2 = k_trip[x] <= 0.0
+        fire, cond = cond1 or cond2, (1 if cond1 else 2)
+    if not fire:
+        return LiftDecision(None, 0, ell)
+    if me_other[x] > params.me_min:
+        return LiftDecision(x, cond, ell)
+    if k_trip[x] <= 0.0 and me_other[1 - x] > params.me_min:
+        return LiftDecision(1 - x, cond, ell)
+    return LiftDecision(None, -1, ell)

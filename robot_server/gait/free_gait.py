@@ -1,0 +1,489 @@
+"""The free gait (SPEC §2, thesis chapter 3): ``FreeGait.step(command, sensed, dt)``.
+
+One call per control period. It runs, in order:
+
+1. the transfer of the tripod in the air (3.6): phase 1 lift by H_1 (world-vertical), the
+   foothold search at the end of phase 1 (3.9), phase 2 to H_3/2 above the chosen ground point,
+   phase 3 world-vertical descent until the contact sensor reports touchdown, for at most H_3.
+   The legs of a tripod start each phase together (3.6.2). A leg that finds no ground declares
+   a forbidden zone there and a new search runs for it (3.9.3);
+2. the lift-off planner (3.7) while both tripods support (``crab.plan_lift``);
+3. the body motion planner (3.8): commanded crab angle, speed and yaw rate, gated to zero when
+   ME would fall to ME_min, when the kinematic travel C is used up, or while a touchdown has
+   failed; vertical speed (eq. 3.18) and levelling (eq. 3.19);
+4. the feet: supporting feet move by −(v + ω × p)·dt in the body frame.
+
+Phase 2 follows the landing ground point itself (it is carried with the ground like a support
+foot), so the foot lands on the point the search checked even when the body is slowed or
+stopped on the way; with the body at the planned speed this is the thesis's F' = F + a·R_T2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robot_server.gait.crab import (
+    feet_velocity,
+    inside_volumes,
+    levelling_rates,
+    plan_lift,
+    vertical_speed,
+)
+from robot_server.gait.footholds import FootholdChoice, SearchInput, search_footholds
+from robot_server.gait.params import GaitParams
+from robot_server.gait.stability import longitudinal_margin, stability_margin
+from robot_server.gait.terrain import TerrainMap
+from robot_server.gait.transfer import TIME_CAP, kinematic_time, work_volume_bounds
+from robot_server.gait.turning import commanded_twist, leg_motion_directions, uses_spin_rules
+from robot_server.gait.types import (
+    Foothold,
+    GaitCommand,
+    GaitMode,
+    GaitOutput,
+    LegPhase,
+    SensedState,
+    StopReason,
+)
+from robot_server.model import LEG_NAMES, SILO6, TRIPODS, candidate_footholds
+from robot_server.port import BodyPose
+
+_Z_MARGIN = 1e-3
+"""[m] keep lifted feet this far inside the work volume's top plane."""
+
+
+@dataclass
+class _Transfer:
+    """State of the tripod in transfer."""
+
+    tripod: int
+    legs: tuple[int, int, int]
+    stage: str = "lift"  # lift | search | move | descend
+    lift_z: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    target: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    descent_start: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    reached: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    landed: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    failed: bool = False
+    choice: FootholdChoice | None = None
+    started: float = 0.0
+
+
+class FreeGait:
+    """SILO6's free gait: crab, circular and spinning (thesis chapter 3).
+
+    - ``robot``: geometry and work volumes; ``params``: validated ``GaitParams``;
+      ``terrain``: the terrain belief (world frame) with forbidden zones — failed touchdowns
+      add zones to it.
+    - ``initial_feet_body`` (6, 3) [m, body frame]: the feet at the first step; default: the
+      measured feet of the first ``SensedState``.
+
+    Deterministic, no I/O. ``step`` never returns NaN; when it holds the body still it says
+    why in ``GaitOutput.stop_reason``.
+    """
+
+    def __init__(
+        self,
+        robot: SILO6,
+        params: GaitParams,
+        terrain: TerrainMap,
+        initial_feet_body: np.ndarray | None = None,
+    ) -> None:
+        self.robot = robot
+        self.params = params.validate()
+        self.terrain = terrain
+        self._lo, self._hi, self._z_lo, self._z_hi = work_volume_bounds(robot)
+        self._height = (params.body_height if params.body_height is not None
+                        else robot.standing_height)
+        self.reset(initial_feet_body)
+
+    # ------------------------------------------------------------------ public
+    def reset(self, feet_body: np.ndarray | None = None) -> None:
+        """Forget the gait's state: all six legs in support at ``feet_body`` (6, 3) [m, body
+        frame], or at the measured feet of the next ``step`` when None."""
+        self._feet: np.ndarray | None = None
+        if feet_body is not None:
+            f = np.asarray(feet_body, dtype=float)
+            if f.shape != (6, 3) or not np.isfinite(f).all():
+                raise ValueError(f"feet_body must be a finite (6, 3) array, got {f.shape}")
+            self._feet = f.copy()
+        self._phase = [LegPhase.SUPPORT] * 6
+        self._tr: _Transfer | None = None
+        self._last_choice: FootholdChoice | None = None
+        self.transfers_started: list[tuple[float, int]] = []
+        """(t, tripod) of every lift-off, for cycle statistics."""
+
+    @property
+    def phases(self) -> tuple[LegPhase, ...]:
+        """Current phase of each leg."""
+        return tuple(self._phase)
+
+    def step(self, command: GaitCommand, sensed: SensedState, dt: float) -> GaitOutput:
+        """Advance the gait by ``dt`` [s] and return the foot targets (see module docstring)."""
+        self._check_inputs(command, sensed, dt)
+        p = self.params
+        if self._feet is None:
+            self._feet = np.asarray(sensed.feet_body, dtype=float).copy()
+        feet = self._feet
+        contact = np.asarray(sensed.contact, bool)
+        v_cmd, w_cmd = commanded_twist(command)
+        speed = float(np.hypot(*v_cmd))
+        spin = uses_spin_rules(v_cmd, w_cmd, command.mode, p)
+        moving = speed > 1e-9 or abs(w_cmd) > 1e-9
+        events: list[str] = []
+        touchdowns: list[Foothold] = []
+        stop = StopReason.NONE
+
+        # 1. transfer: touchdowns, failures, phase changes, foothold search
+        tr = self._tr
+        if tr is not None:
+            stop = self._advance_transfer(tr, contact, sensed, v_cmd, w_cmd, spin,
+                                          events, touchdowns)
+            if tr.landed.all():
+                self._tr = tr = None
+                for leg in range(6):
+                    self._phase[leg] = LegPhase.SUPPORT
+        # 2. lift-off planner, both tripods supporting
+        if tr is None and moving:
+            dec = plan_lift(feet, self._lo, self._hi, v_cmd, w_cmd, spin, p)
+            if dec.tripod is not None:
+                self._lift(dec.tripod, sensed.t)
+                tr = self._tr
+            elif dec.condition == -1:
+                stop = StopReason.STABILITY
+        support = self._support_mask()
+
+        # 3. body motion planner
+        twist = np.zeros(6)
+        if not moving:
+            stop = StopReason.COMMANDED if stop == StopReason.NONE else stop
+        elif stop == StopReason.NONE:
+            twist[0:2], twist[5] = v_cmd, w_cmd
+            stop = self._gate(twist, support, dt)
+            if stop != StopReason.NONE:
+                twist[[0, 1, 5]] = 0.0
+        self._vertical_and_level(twist, support, sensed, dt)
+
+        # 4. feet
+        self._move_feet(twist, support, dt)
+        out_feet = self._feet.copy()
+        # Last guard: a foot in the air never leaves its work volume (supporting feet are
+        # kept inside by the gating above).
+        air = ~support
+        out_feet[air, :2] = np.clip(out_feet[air, :2], self._lo[air], self._hi[air])
+        out_feet[air, 2] = np.clip(out_feet[air, 2], self._z_lo[air], self._z_hi[air])
+        self._feet[air] = out_feet[air]
+
+        sup_pts = out_feet[support]
+        me = stability_margin(sup_pts) if support.sum() >= 3 else -np.inf
+        a = (v_cmd / speed) if speed > 1e-9 else np.array([np.cos(command.crab_angle),
+                                                          np.sin(command.crab_angle)])
+        mel = longitudinal_margin(sup_pts, a) if support.sum() >= 3 else -np.inf
+        kin = kinematic_time(out_feet[support, :2], self._lo[support], self._hi[support],
+                             v_cmd, w_cmd, p)
+        rate = abs(w_cmd) if spin else speed
+        c_robot = float(rate * min(float(kin.min(initial=TIME_CAP)), TIME_CAP))
+        extras = {
+            "transfer_tripod": None if tr is None else tr.tripod,
+            "transfer_stage": None if tr is None else tr.stage,
+            "search_level": None if self._last_choice is None else self._last_choice.level,
+            "n_valid": None if self._last_choice is None else self._last_choice.n_valid,
+            "spin_rules": spin,
+        }
+        return GaitOutput(
+            feet_body=out_feet,
+            phases=tuple(self._phase),
+            support=support.copy(),
+            body_velocity=tuple(float(x) for x in twist),  # type: ignore[arg-type]
+            stability_margin=_finite(me),
+            longitudinal_margin=_finite(mel),
+            kinematic_margin=_finite(c_robot),
+            stop_reason=stop,
+            touchdowns=tuple(touchdowns),
+            events=tuple(events),
+            extras=extras,
+        )
+
+    # ------------------------------------------------------------------ internals
+    def _check_inputs(self, command: GaitCommand, sensed: SensedState, dt: float) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite value > 0, got {dt}")
+        vals = (command.crab_angle, command.speed, command.yaw_rate)
+        if not np.isfinite(vals).all():
+            raise ValueError(f"GaitCommand has a non-finite field: {command}")
+        if command.speed < 0:
+            raise ValueError(f"GaitCommand.speed must be >= 0, got {command.speed}")
+        fb = np.asarray(sensed.feet_body, dtype=float)
+        if fb.shape != (6, 3) or not np.isfinite(fb).all():
+            raise ValueError(f"SensedState.feet_body must be a finite (6, 3) array, got "
+                             f"shape {fb.shape}")
+        if np.asarray(sensed.contact).shape != (6,):
+            raise ValueError("SensedState.contact must have shape (6,)")
+        pose = sensed.pose
+        if not np.isfinite([pose.x, pose.y, pose.z, pose.yaw, sensed.roll, sensed.pitch]).all():
+            raise ValueError(f"SensedState has a non-finite pose or attitude: {pose}")
+
+    def _support_mask(self) -> np.ndarray:
+        m = np.array([ph == LegPhase.SUPPORT for ph in self._phase])
+        if self._tr is not None:
+            for i, leg in enumerate(self._tr.legs):
+                m[leg] = bool(self._tr.landed[i])
+        return m
+
+    def _lift(self, tripod: int, t: float) -> None:
+        legs = TRIPODS[tripod]
+        assert self._feet is not None
+        z = self._feet[list(legs), 2]
+        tr = _Transfer(tripod=tripod, legs=legs, started=t)
+        tr.lift_z = np.minimum(z + self.params.lift_height,
+                               self._z_hi[list(legs)] - _Z_MARGIN)
+        self._tr = tr
+        for leg in legs:
+            self._phase[leg] = LegPhase.LIFT
+        self.transfers_started.append((t, tripod))
+
+    def _world_xy(self, pose: BodyPose, pts: np.ndarray) -> np.ndarray:
+        c, s = np.cos(pose.yaw), np.sin(pose.yaw)
+        x, y = pts[..., 0], pts[..., 1]
+        return np.stack([pose.x + c * x - s * y, pose.y + s * x + c * y], axis=-1)
+
+    def _forbidden_fn(self, pose: BodyPose):  # noqa: ANN202 - closure
+        """Body-frame ground points -> True where a foot must not land: forbidden in the
+        terrain map, or ground out of the legs' vertical reach (3.4, last sentence)."""
+        unc = max(self.terrain.uncertainty, 0.0)
+        z_lo, z_hi = float(self._z_lo.max()), float(self._z_hi.min())
+        half = self.params.max_descent / 2
+
+        def forbidden(pts: np.ndarray) -> np.ndarray:
+            w = self._world_xy(pose, np.asarray(pts, float))
+            h = self.terrain.height(w) - pose.z
+            return self.terrain.forbidden(w) | (h - unc < z_lo) | (h + half > z_hi)
+
+        return forbidden
+
+    def _search(self, tr: _Transfer, sensed: SensedState, v: np.ndarray, w: float,
+                spin: bool, events: list[str]) -> bool:
+        assert self._feet is not None
+        p = self.params
+        legs = list(tr.legs)
+        pose = sensed.pose
+        support_legs = [i for i in range(6) if i not in legs]
+        cands = []
+        dirs = leg_motion_directions(np.array([self.robot.work_volumes[i].center_xy
+                                               for i in legs]), v, w, 0.0)
+        for k, leg in enumerate(legs):
+            if tr.landed[k]:
+                cands.append(self._feet[leg][None].copy())
+                continue
+            xy = candidate_footholds(self.robot, leg, float(dirs[k]), p.n_candidates)
+            h = self.terrain.height(self._world_xy(pose, xy)) - pose.z
+            z = np.clip(h + p.max_descent / 2, self._z_lo[leg], self._z_hi[leg] - _Z_MARGIN)
+            cands.append(np.column_stack([xy, z]))
+        kin_s = kinematic_time(self._feet[support_legs, :2], self._lo[support_legs],
+                               self._hi[support_legs], v, w, p)
+        speed = float(np.hypot(*v))
+        problem = SearchInput(
+            candidates=(cands[0], cands[1], cands[2]),
+            p1=self._feet[legs].copy(),
+            fixed=tr.landed.copy(),
+            lo=self._lo[legs], hi=self._hi[legs], v=v, omega=w,
+            support_c=speed * float(kin_s.min()), spin=spin,
+        )
+        choice = search_footholds(problem, p, self._forbidden_fn(pose))
+        self._last_choice = choice
+        if choice.index is None:
+            return False
+        if choice.level > 0:
+            events.append(f"foothold search: no triple meets all conditions; fallback level "
+                          f"{choice.level}")
+        assert choice.landing is not None
+        for k, leg in enumerate(legs):
+            if tr.landed[k]:
+                continue
+            f = cands[k][choice.index[k]]
+            tr.target[k] = (choice.landing[k][0], choice.landing[k][1], f[2])
+            tr.reached[k] = False
+        tr.choice = choice
+        return True
+
+    def _advance_transfer(
+        self, tr: _Transfer, contact: np.ndarray, sensed: SensedState, v: np.ndarray,
+        w: float, spin: bool, events: list[str], touchdowns: list[Foothold],
+    ) -> StopReason:
+        assert self._feet is not None
+        p = self.params
+        legs = list(tr.legs)
+        stop = StopReason.NONE
+        if tr.stage == "lift":
+            done = self._feet[legs, 2] >= tr.lift_z - 1e-9
+            for k, leg in enumerate(legs):
+                if done[k] and not tr.landed[k]:
+                    self._phase[leg] = LegPhase.WAIT
+            if (done | tr.landed).all():
+                tr.stage = "search"
+        if tr.stage == "search":
+            if self._search(tr, sensed, v, w, spin, events):
+                tr.stage = "move"
+                for k, leg in enumerate(legs):
+                    if not tr.landed[k]:
+                        self._phase[leg] = LegPhase.MOVE
+            else:
+                return StopReason.NO_FOOTHOLD
+        if tr.stage == "move":
+            if (tr.reached | tr.landed).all():
+                tr.stage = "descend"
+                for k, leg in enumerate(legs):
+                    if not tr.landed[k]:
+                        self._phase[leg] = LegPhase.DESCEND
+                        tr.descent_start[k] = self._feet[leg, 2]
+        if tr.stage in ("move", "descend"):
+            for k, leg in enumerate(legs):
+                if tr.landed[k]:
+                    continue
+                if contact[leg] and (tr.stage == "descend" or tr.reached[k]):
+                    tr.landed[k] = True
+                    self._phase[leg] = LegPhase.WAIT
+                    wp = sensed.pose.to_world(self._feet[leg])
+                    touchdowns.append(Foothold(sensed.t, leg, tuple(float(x) for x in wp)))
+        if tr.stage == "descend":
+            fail = []
+            for k, leg in enumerate(legs):
+                if tr.landed[k]:
+                    continue
+                z = self._feet[leg, 2]
+                if (tr.descent_start[k] - z >= p.max_descent - 1e-9
+                        or z <= self._z_lo[leg] + 1e-9):
+                    fail.append(k)
+            if fail:
+                for k in fail:
+                    leg = legs[k]
+                    wxy = self._world_xy(sensed.pose, self._feet[leg, :2])
+                    self.terrain.add_forbidden(float(wxy[0]), float(wxy[1]),
+                                               p.failed_zone_radius, p.failed_zone_safety)
+                    events.append(f"touchdown failed: {LEG_NAMES[leg]} found no ground; "
+                                  f"forbidden zone declared at ({wxy[0]:.3f}, {wxy[1]:.3f})")
+                # Every leg not yet down re-plans; the ones down keep their footholds.
+                for k, leg in enumerate(legs):
+                    if not tr.landed[k]:
+                        self._phase[leg] = LegPhase.LIFT
+                        tr.lift_z[k] = min(tr.descent_start[k], self._z_hi[leg] - _Z_MARGIN)
+                tr.stage = "lift"
+                tr.failed = True
+                stop = StopReason.TOUCHDOWN_FAILED
+        if tr.failed and not tr.landed.all():
+            stop = StopReason.TOUCHDOWN_FAILED if stop == StopReason.NONE else stop
+        return stop
+
+    def _gate(self, twist: np.ndarray, support: np.ndarray, dt: float) -> StopReason:
+        """Speed gating of 3.8: NONE if the body may move with ``twist`` this period."""
+        assert self._feet is not None
+        p = self.params
+        feet = self._feet
+        nxt = feet + feet_velocity(feet, twist) * dt
+        # Kinematic travel C of the robot (eq. 3.17) and the feet's next positions.
+        kin = kinematic_time(feet[support, :2], self._lo[support], self._hi[support],
+                             twist[:2], float(twist[5]), p)
+        if kin.size and (kin.min() <= 0.0):
+            return StopReason.KINEMATIC
+        if not inside_volumes(nxt[support], self._lo[support], self._hi[support],
+                              self._z_lo[support], self._z_hi[support], tol=1e-6).all():
+            return StopReason.KINEMATIC
+        tr = self._tr
+        if tr is not None and tr.stage in ("move", "descend"):
+            # Targets and descending feet ride with the ground: they must stay reachable.
+            legs = [leg for k, leg in enumerate(tr.legs) if not tr.landed[k]]
+            idx = [k for k in range(3) if not tr.landed[k]]
+            pts = (tr.target[idx] if tr.stage == "move" else feet[legs])
+            pts_n = pts + feet_velocity(pts, twist) * dt
+            # A target still ahead of its volume comes in with the motion; one inside must not
+            # be carried out of the far side.
+            lo, hi = self._lo[legs], self._hi[legs]
+            zl, zh = self._z_lo[legs] - 1.0, self._z_hi[legs] + 1.0
+            leaving = (inside_volumes(pts, lo, hi, zl, zh)
+                       & ~inside_volumes(pts_n, lo, hi, zl, zh))
+            if leaving.any():
+                return StopReason.KINEMATIC
+        if support.sum() >= 3:
+            me_now = stability_margin(feet[support])
+            me_next = stability_margin(nxt[support])
+            if me_next <= p.me_min and me_next < me_now + 1e-12:
+                return StopReason.STABILITY
+        return StopReason.NONE
+
+    def _vertical_and_level(self, twist: np.ndarray, support: np.ndarray,
+                            sensed: SensedState, dt: float) -> None:
+        assert self._feet is not None
+        p = self.params
+        sup = self._feet[support]
+        if not len(sup):
+            return
+        lo, hi = self._lo[support], self._hi[support]
+        zl, zh = self._z_lo[support], self._z_hi[support]
+        trial = twist.copy()
+        trial[2] = vertical_speed(sup, p, self._height)
+        nxt = sup + feet_velocity(sup, trial) * dt
+        if inside_volumes(nxt, lo, hi, zl, zh).all():
+            twist[2] = trial[2]
+        trial = twist.copy()
+        trial[3], trial[4] = levelling_rates(sensed.roll, sensed.pitch, p)
+        nxt = sup + feet_velocity(sup, trial) * dt
+        if inside_volumes(nxt, lo, hi, zl, zh).all():
+            twist[3], twist[4] = trial[3], trial[4]
+
+    def _move_feet(self, twist: np.ndarray, support: np.ndarray, dt: float) -> None:
+        assert self._feet is not None
+        p = self.params
+        feet = self._feet
+        ground = feet_velocity(feet, twist) * dt
+        new = feet.copy()
+        new[support] += ground[support]
+        tr = self._tr
+        if tr is not None:
+            for k, leg in enumerate(tr.legs):
+                if tr.landed[k]:
+                    continue
+                ph = self._phase[leg]
+                if ph == LegPhase.LIFT:
+                    # Phase 1: world-vertical lift at V_1; stops horizontally at the walls.
+                    q = feet[leg] + ground[leg]
+                    q[2] = min(feet[leg, 2] + p.lift_speed * dt, tr.lift_z[k])
+                    q[:2] = np.clip(q[:2], self._lo[leg], self._hi[leg])
+                    new[leg] = q
+                elif ph == LegPhase.WAIT and tr.stage in ("lift", "search"):
+                    new[leg] = feet[leg]  # waits in the body frame for the tripod (3.6.2)
+                elif tr.stage in ("move", "descend") and ph in (LegPhase.MOVE, LegPhase.WAIT,
+                                                                 LegPhase.DESCEND):
+                    g = tr.target[k] + feet_velocity(tr.target[k], twist) * dt
+                    tr.target[k] = g
+                    if ph == LegPhase.DESCEND:
+                        q = feet[leg] + ground[leg]
+                        q[2] = feet[leg, 2] - p.descent_speed * dt
+                        new[leg] = q
+                        continue
+                    d = g - feet[leg]
+                    dh = float(np.hypot(d[0], d[1]))
+                    step_h = min(dh, p.move_speed * dt)
+                    q = feet[leg].copy()
+                    if dh > 1e-12:
+                        q[:2] += d[:2] * (step_h / dh)
+                    q[2] += float(np.clip(d[2], -p.lift_speed * dt, p.lift_speed * dt))
+                    if np.linalg.norm(g - q) < 1e-9:
+                        tr.reached[k] = True
+                        self._phase[leg] = LegPhase.WAIT
+                    new[leg] = q
+        self._feet = new
+
+
+def _finite(x: float) -> float:
+    """Margins as finite numbers: −inf (no support area) becomes −1 m, +inf becomes TIME_CAP."""
+    if np.isnan(x):
+        return -1.0
+    if x == -np.inf:
+        return -1.0
+    if x == np.inf:
+        return TIME_CAP
+    return float(x)
+
+
+__all__ = ["FreeGait", "GaitMode"]

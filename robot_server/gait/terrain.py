@@ -1,0 +1,198 @@
+"""The robot's belief of the ground (SPEC §2 terrain model, thesis 3.4), world frame.
+
+- Heights H_TM(x, y) [m] from a height function (default flat z = 0) with uncertainty I_T:
+  H_TM − I_T < H_true < H_TM + I_T (eq. 3.8).
+- Forbidden zones: discs (a mine alarm, a failed touchdown) with a safety disc around each;
+  a foot centre may touch the safety circle but not enter it (thesis 3.11).
+- Optionally a swept-ground raster: with ``require_swept`` every cell the metal detector has
+  not swept is forbidden too (feet land only on swept ground).
+
+Queries are vectorized over points (..., 2) and do no I/O.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Polygon
+
+HeightFn = Callable[[np.ndarray], np.ndarray]
+
+
+class TerrainMap:
+    """Terrain belief in the world frame [m].
+
+    - ``height_fn``: maps points (..., 2) to heights (...) [m]; None = flat ground at z = 0.
+    - ``uncertainty`` I_T [m] >= 0 (eq. 3.8).
+    - ``require_swept``: forbid ground the detector has not swept (see ``mark_swept_*``).
+    - ``swept_resolution`` [m] > 0: cell size of the swept raster. A cell counts as swept only
+      when the whole cell lies inside a swept shape (conservative: never a false "swept").
+    """
+
+    def __init__(
+        self,
+        height_fn: HeightFn | None = None,
+        uncertainty: float = 0.01,
+        *,
+        require_swept: bool = False,
+        swept_resolution: float = 0.01,
+    ) -> None:
+        if not (uncertainty >= 0.0 and np.isfinite(uncertainty)):
+            raise ValueError(f"TerrainMap.uncertainty must be a finite value >= 0, got "
+                             f"{uncertainty}")
+        if not (swept_resolution > 0.0 and np.isfinite(swept_resolution)):
+            raise ValueError(f"TerrainMap.swept_resolution must be > 0, got {swept_resolution}")
+        if height_fn is not None and not callable(height_fn):
+            raise ValueError("TerrainMap.height_fn must be callable (points (..., 2) -> (...))")
+        self._height_fn = height_fn
+        self.uncertainty = float(uncertainty)
+        self.require_swept = bool(require_swept)
+        self.swept_resolution = float(swept_resolution)
+        self._zones = np.zeros((0, 4))  # x, y, radius, safety radius
+        self._swept: np.ndarray = np.zeros((0, 0), bool)
+        self._swept_origin = np.zeros(2)  # world xy of cell (0, 0)'s lower-left corner
+
+    @classmethod
+    def from_function(cls, height_fn: HeightFn, uncertainty: float = 0.01) -> TerrainMap:
+        """A map whose heights come from ``height_fn`` (points (..., 2) -> (...)) [m]."""
+        return cls(height_fn=height_fn, uncertainty=uncertainty)
+
+    # ------------------------------------------------------------------ heights
+    def height(self, xy: np.ndarray) -> np.ndarray:
+        """Estimated ground height H_TM [m] at ``xy`` (..., >=2) [m, world]; shape (...)."""
+        xy = np.asarray(xy, dtype=float)[..., :2]
+        if self._height_fn is None:
+            return np.zeros(xy.shape[:-1])
+        h = np.asarray(self._height_fn(xy), dtype=float)
+        if h.shape != xy.shape[:-1]:
+            h = np.broadcast_to(h, xy.shape[:-1]).copy()
+        return h
+
+    # ------------------------------------------------------------------ forbidden zones
+    def add_forbidden(
+        self, x: float, y: float, radius: float, safety_radius: float | None = None
+    ) -> None:
+        """Forbid the disc of ``radius`` [m] at (``x``, ``y``) [m, world] and keep foot
+        centres out of its safety disc of ``safety_radius`` [m] (default = ``radius``)."""
+        safety = radius if safety_radius is None else safety_radius
+        vals = np.array([x, y, radius, safety], dtype=float)
+        if not np.isfinite(vals).all():
+            raise ValueError(f"add_forbidden: non-finite value in (x, y, radius, safety) = "
+                             f"{tuple(vals)}")
+        if radius < 0 or safety < radius:
+            raise ValueError(f"add_forbidden: need 0 <= radius <= safety_radius, got radius "
+                             f"{radius}, safety_radius {safety}")
+        self._zones = np.vstack([self._zones, vals])
+
+    @property
+    def forbidden_zones(self) -> np.ndarray:
+        """(K, 4) forbidden zones: x, y, radius, safety radius [m, world] (a copy)."""
+        return self._zones.copy()
+
+    def in_safety_disc(self, xy: np.ndarray) -> np.ndarray:
+        """True where ``xy`` (..., >=2) lies strictly inside a safety disc; shape (...)."""
+        xy = np.asarray(xy, dtype=float)[..., :2]
+        out = np.zeros(xy.shape[:-1], bool)
+        if not len(self._zones) or not xy.size:
+            return out
+        flat = xy.reshape(-1, 2)
+        z = self._zones
+        lo, hi = flat.min(axis=0), flat.max(axis=0)
+        reach = z[:, 3]
+        near = ((z[:, 0] + reach >= lo[0]) & (z[:, 0] - reach <= hi[0])
+                & (z[:, 1] + reach >= lo[1]) & (z[:, 1] - reach <= hi[1]))
+        z = z[near]
+        if not len(z):
+            return out
+        res = np.zeros(len(flat), bool)
+        chunk = max(1, 2_000_000 // len(z))
+        for i in range(0, len(flat), chunk):
+            p = flat[i:i + chunk]
+            d2 = (p[:, None, 0] - z[:, 0]) ** 2 + (p[:, None, 1] - z[:, 1]) ** 2
+            res[i:i + chunk] = (d2 < z[:, 3] ** 2).any(axis=1)
+        return res.reshape(out.shape)
+
+    def forbidden(self, xy: np.ndarray) -> np.ndarray:
+        """True where a foot centre must not land at ``xy`` (..., >=2) [m, world]: inside a
+        safety disc, or (with ``require_swept``) on unswept ground. Shape (...)."""
+        out = self.in_safety_disc(xy)
+        if self.require_swept:
+            out |= ~self.swept(xy)
+        return out
+
+    # ------------------------------------------------------------------ swept raster
+    def swept(self, xy: np.ndarray) -> np.ndarray:
+        """True where ``xy`` (..., >=2) [m, world] lies in a swept cell; shape (...)."""
+        xy = np.asarray(xy, dtype=float)[..., :2]
+        if not self._swept.size:
+            return np.zeros(xy.shape[:-1], bool)
+        ij = np.floor((xy - self._swept_origin) / self.swept_resolution)
+        nx, ny = self._swept.shape
+        inside = (ij[..., 0] >= 0) & (ij[..., 0] < nx) & (ij[..., 1] >= 0) & (ij[..., 1] < ny)
+        i = np.where(inside, ij[..., 0], 0).astype(np.intp)
+        j = np.where(inside, ij[..., 1], 0).astype(np.intp)
+        return inside & self._swept[i, j]
+
+    def mark_swept_disc(self, x: float, y: float, r: float) -> None:
+        """Mark as swept the cells wholly inside the disc of radius ``r`` [m] at (x, y)."""
+        if not (r > 0 and np.isfinite([x, y, r]).all()):
+            raise ValueError(f"mark_swept_disc: need finite x, y and r > 0, got {(x, y, r)}")
+        self._mark(shapely.Point(x, y).buffer(r, quad_segs=32))
+
+    def mark_swept_polygon(self, coords: Sequence[Sequence[float]] | np.ndarray) -> None:
+        """Mark as swept the cells wholly inside the polygon ``coords`` [[x, y], ...] [m]."""
+        poly = Polygon([(float(a), float(b)) for a, b in coords])
+        if not poly.is_valid or poly.area <= 0:
+            raise ValueError("mark_swept_polygon: coords must form a valid polygon with area")
+        self._mark(poly)
+
+    def mark_swept_strip(
+        self, p0: Sequence[float], p1: Sequence[float], half_width: float
+    ) -> None:
+        """Mark as swept a swath: the strip of ``half_width`` [m] either side of the segment
+        p0–p1 [m, world] (flat ends), as the detector head sweeps it."""
+        if not half_width > 0:
+            raise ValueError(f"mark_swept_strip: half_width must be > 0, got {half_width}")
+        line = LineString([tuple(map(float, p0[:2])), tuple(map(float, p1[:2]))])
+        if line.length <= 0:
+            raise ValueError("mark_swept_strip: p0 and p1 must differ")
+        self._mark(line.buffer(half_width, cap_style="flat"))
+
+    def _mark(self, shape: shapely.Geometry) -> None:
+        res = self.swept_resolution
+        x0, y0, x1, y1 = shape.bounds
+        self._grow(np.array([x0, y0]), np.array([x1, y1]))
+        # A cell lies wholly inside the shape iff its centre lies in the shape eroded by the
+        # cell's half diagonal (conservative for any polygon).
+        core = shape.buffer(-res * np.sqrt(0.5))
+        if core.is_empty:
+            return
+        i0, j0 = np.floor((np.array([x0, y0]) - self._swept_origin) / res).astype(int)
+        i1, j1 = np.ceil((np.array([x1, y1]) - self._swept_origin) / res).astype(int)
+        ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
+        cx = self._swept_origin[0] + (ii + 0.5) * res
+        cy = self._swept_origin[1] + (jj + 0.5) * res
+        hit = shapely.contains_xy(core, cx.ravel(), cy.ravel()).reshape(ii.shape)
+        self._swept[ii[hit], jj[hit]] = True
+
+    def _grow(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        res = self.swept_resolution
+        pad = 0.5  # grow by at least half a metre so strips along a path rarely reallocate
+        if not self._swept.size:
+            self._swept_origin = np.floor((lo - pad) / res) * res
+            n = np.ceil((hi + pad - self._swept_origin) / res).astype(int)
+            self._swept = np.zeros(tuple(n), bool)
+            return
+        o = self._swept_origin
+        top = o + np.array(self._swept.shape) * res
+        if (lo >= o).all() and (hi <= top).all():
+            return
+        new_o = np.where(lo < o, np.floor((lo - pad) / res) * res, o)
+        new_top = np.where(hi > top, hi + pad, top)
+        n = np.ceil((new_top - new_o) / res - 1e-9).astype(int)
+        grid = np.zeros(tuple(n), bool)
+        di, dj = np.round((o - new_o) / res).astype(int)
+        grid[di:di + self._swept.shape[0], dj:dj + self._swept.shape[1]] = self._swept
+        self._swept, self._swept_origin = grid, new_o

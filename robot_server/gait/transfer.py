@@ -1,0 +1,135 @@
+"""Transfer magnitudes and ground motion seen from the body (SPEC §2, thesis 3.6).
+
+The body moves with a horizontal twist (v, ω): linear velocity v (2,) [m/s] and yaw rate ω
+[rad/s], body frame. A point fixed on the ground then moves in the body frame with velocity
+−(v + ω × p); for ω ≠ 0 it circles the turn centre c = (−v_y/ω, v_x/ω). Every "distance the
+body travels" of the thesis (R_1, R_2, R_3, R_e, C) is here a time multiplied by the path speed
+|v| (crab and circular gaits) or by |ω| (angular quantities of the turning gaits, 3.10), so
+one set of functions serves the three gaits:
+
+- R_1 = V_CH·H_1/V_1 (eq. 3.9), R_2(F) = V_CH·t_2(F) (eq. 3.11), R_3 = V_CH·H_3/V_3
+  (eq. 3.12), R_T2 = max R_2 over the tripod (eq. 3.13), R = R_1 + R_T2 + R_3 (eq. 3.14);
+- C(P) = ξ − R_1 (eq. 3.15), with ξ measured along the ground flow (a circular arc when
+  turning: ψ − ρ_1 of eq. 3.27), C of a triple = min (eq. 3.16), of the robot = min over the
+  supporting legs (eq. 3.17).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robot_server.gait.params import GaitParams
+from robot_server.model import SILO6
+
+TIME_CAP = 1.0e3
+"""[s] stand-in for "never" (no motion, or a circle that stays inside the volume), so that
+margins stay finite."""
+
+_EPS_W = 1e-9
+"""[rad/s] yaw rates below this are a straight translation."""
+
+
+def work_volume_bounds(robot: SILO6) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-leg work-volume walls: ``lo``, ``hi`` (6, 2) [m] horizontal, ``z_lo``, ``z_hi`` (6,)."""
+    lo = np.array([[wv.x_range[0], wv.y_range[0]] for wv in robot.work_volumes])
+    hi = np.array([[wv.x_range[1], wv.y_range[1]] for wv in robot.work_volumes])
+    z_lo = np.array([wv.z_min for wv in robot.work_volumes])
+    z_hi = np.array([wv.z_max for wv in robot.work_volumes])
+    return lo, hi, z_lo, z_hi
+
+
+def ground_velocity(points: np.ndarray, v: np.ndarray, omega: float) -> np.ndarray:
+    """Velocity (..., 2) [m/s] in the body frame of ground points ``points`` (..., 2):
+    −(v + ω × p)."""
+    p = np.asarray(points, dtype=float)[..., :2]
+    return -(np.asarray(v, dtype=float)[:2] + omega * np.stack([-p[..., 1], p[..., 0]], -1))
+
+
+def ground_flow(
+    points: np.ndarray, v: np.ndarray, omega: float, t: np.ndarray | float
+) -> np.ndarray:
+    """Where ground points now at ``points`` (..., 2) [m, body frame] will be after ``t`` [s]
+    (scalar or broadcastable to (...)) of body twist (v, ω). Negative t looks back: the ground
+    point that will be under F after t is ``ground_flow(F, v, ω, -t)`` (eq. 3.20's F')."""
+    p = np.asarray(points, dtype=float)[..., :2]
+    v = np.asarray(v, dtype=float)[:2]
+    t = np.asarray(t, dtype=float)
+    if abs(omega) < _EPS_W:
+        return p - v * t[..., None]
+    c = np.array([-v[1] / omega, v[0] / omega])
+    q = p - c
+    ang = -omega * t
+    ca, sa = np.cos(ang), np.sin(ang)
+    return c + np.stack([ca * q[..., 0] - sa * q[..., 1], sa * q[..., 0] + ca * q[..., 1]], -1)
+
+
+def time_to_wall(
+    points: np.ndarray, lo: np.ndarray, hi: np.ndarray, v: np.ndarray, omega: float
+) -> np.ndarray:
+    """Time [s] until ground points ``points`` (..., 2) leave the box [lo, hi] (..., 2) [m]
+    while the body moves with twist (v, ω); 0 for points already outside, ``TIME_CAP`` for
+    points that never leave. ξ of eq. 3.15 is this times the path speed."""
+    p = np.asarray(points, dtype=float)[..., :2]
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    v = np.asarray(v, dtype=float)[:2]
+    inside = np.all((p >= lo - 1e-12) & (p <= hi + 1e-12), axis=-1)
+    if abs(omega) < _EPS_W:
+        u = -v
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_hi = np.where(u > 1e-15, (hi - p) / u, np.inf)
+            t_lo = np.where(u < -1e-15, (lo - p) / u, np.inf)
+        t = np.minimum(t_hi, t_lo).min(axis=-1)
+        t = np.where(inside, np.maximum(t, 0.0), 0.0)
+        return np.minimum(t, TIME_CAP)
+    # Circle about the turn centre c; angle(θ) = φ + σθ with θ = |ω| t, σ = −sign ω.
+    c = np.array([-v[1] / omega, v[0] / omega])
+    q = p - c
+    r = np.linalg.norm(q, axis=-1)
+    phi = np.arctan2(q[..., 1], q[..., 0])
+    sigma = -np.sign(omega)
+    two_pi = 2 * np.pi
+    safe_r = np.where(r > 1e-12, r, 1.0)
+    sols = []
+    for axis, bounds in ((0, (lo, hi)), (1, (lo, hi))):
+        for b in bounds:
+            u = (b[..., axis] - c[axis]) / safe_r
+            ok = (np.abs(u) <= 1.0) & (r > 1e-12)
+            uc = np.clip(u, -1.0, 1.0)
+            if axis == 0:
+                roots = (np.arccos(uc), -np.arccos(uc))
+            else:
+                roots = (np.arcsin(uc), np.pi - np.arcsin(uc))
+            for ang in roots:
+                th = np.mod(sigma * (ang - phi), two_pi)
+                th = np.where(th < 1e-12, two_pi, th)
+                sols.append(np.where(ok, th, np.inf))
+    psi = np.min(np.stack(sols, axis=-1), axis=-1)
+    # A point on a wall and moving outwards leaves at once.
+    probe = ground_flow(p, v, omega, 1e-7 / abs(omega))
+    leaving = ~np.all((probe >= lo - 1e-15) & (probe <= hi + 1e-15), axis=-1)
+    psi = np.where(inside & ~leaving, psi, 0.0)
+    return np.minimum(psi / abs(omega), TIME_CAP)
+
+
+def kinematic_time(
+    points: np.ndarray, lo: np.ndarray, hi: np.ndarray, v: np.ndarray, omega: float,
+    params: GaitParams,
+) -> np.ndarray:
+    """Kinematic travel as a time [s]: time to the wall minus the phase-1 time H_1/V_1, i.e.
+    C(P)/V_CH of eq. 3.15 (or C_G(P)/|ω| of eq. 3.27). Shape (...)."""
+    return time_to_wall(points, lo, hi, v, omega) - params.t1
+
+
+def phase2_time(p1: np.ndarray, f: np.ndarray, params: GaitParams) -> np.ndarray:
+    """Phase-2 duration t_2 [s] from the lifted point P_1 (..., 3) to F (..., 3): the body
+    frame move at V_2 horizontally (eq. 3.10/3.11: R_2 = V_CH·t_2), or V_1 vertically when the
+    height change takes longer."""
+    d = np.asarray(f, float) - np.asarray(p1, float)
+    horiz = np.hypot(d[..., 0], d[..., 1]) / params.move_speed
+    return np.maximum(horiz, np.abs(d[..., 2]) / params.lift_speed)
+
+
+def transfer_travel(speed: float, t_t2: np.ndarray | float, params: GaitParams) -> np.ndarray:
+    """R = R_1 + R_T2 + R_3 [m] (eq. 3.14) for path speed ``speed`` [m/s] and the tripod's
+    phase-2 time t_T2 [s] (R_T2 = V_CH·t_T2, eq. 3.13)."""
+    return speed * (params.t1 + np.asarray(t_t2, float) + params.t3)

@@ -1,0 +1,119 @@
+"""Localization for SILO6 (SPEC §3, thesis chapter 6): odometry, dr1, dr2 and the EKF.
+
+Every estimator has ``update(frame: SensorFrame) -> PoseEstimate`` and can be used alone;
+``make_localizer`` builds one by name for the controller::
+
+    loc = make_localizer("ekf", SILO6(), LocalizationConfig(), Datum())
+    est = loc.update(frame)      # est.x, est.y, est.yaw, est.P, est.budget_exceeded, ...
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from protocol.geo import Datum
+from robot_server.localization.deadreckoning import DeadReckoningConfig, DeadReckoningLocalizer
+from robot_server.localization.ekf import EkfConfig, EkfLocalizer
+from robot_server.localization.odometry import OdometryConfig, OdometryLocalizer, PoseEstimate
+from robot_server.model import SILO6
+from robot_server.port import SensorFrame
+
+KINDS: tuple[str, ...] = ("odometry", "dr1", "dr2", "ekf")
+
+
+@runtime_checkable
+class Localizer(Protocol):
+    """An estimator: one ``update`` per control frame."""
+
+    kind: str
+
+    def update(self, frame: SensorFrame) -> PoseEstimate:
+        """Consume one sensor frame, return the current estimate."""
+        ...
+
+
+@dataclass(frozen=True)
+class LocalizationConfig:
+    """All estimators' parameters. ``ekf.dead_reckoning`` is used for dr1/dr2 too (with
+    ``use_roll_method`` forced per kind), so one compass calibration serves all."""
+
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    ekf: EkfConfig = field(default_factory=EkfConfig)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad parameter."""
+        self.odometry.validate()
+        self.ekf.validate()
+
+    def with_start(self, x: float, y: float, yaw: float) -> LocalizationConfig:
+        """The same configuration with the initial pose (x, y [m], yaw [rad]) set everywhere."""
+        dr = replace(self.ekf.dead_reckoning, x0=x, y0=y, yaw0=yaw)
+        return LocalizationConfig(
+            odometry=replace(self.odometry, x0=x, y0=y, yaw0=yaw),
+            ekf=replace(self.ekf, dead_reckoning=dr),
+        )
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> LocalizationConfig:
+        """From a scenario's optional ``"localization_config"`` block: ``{"gating": bool,
+        "use_qualities": [4], "budget_limit_m": 0.02, "budget_k_sigma": 2,
+        "compass_period_s": 1.0, "use_roll_method": true}``; unknown keys are an error."""
+        d = d or {}
+        allowed = {"gating", "use_qualities", "budget_limit_m", "budget_k_sigma",
+                   "compass_period_s", "use_roll_method", "gate_alpha"}
+        unknown = set(d) - allowed
+        if unknown:
+            raise ValueError(f"localization_config: unknown keys {sorted(unknown)}")
+        ekf = EkfConfig()
+        kw: dict = {}
+        for k in ("gating",):
+            if k in d:
+                kw[k] = bool(d[k])
+        for k in ("budget_limit_m", "budget_k_sigma", "compass_period_s", "gate_alpha"):
+            if k in d:
+                kw[k] = float(d[k])
+        if "use_qualities" in d:
+            kw["use_qualities"] = frozenset(int(q) for q in d["use_qualities"])
+        if "use_roll_method" in d:
+            kw["dead_reckoning"] = replace(ekf.dead_reckoning,
+                                           use_roll_method=bool(d["use_roll_method"]))
+        cfg = cls(ekf=replace(ekf, **kw))
+        cfg.validate()
+        return cfg
+
+
+def make_localizer(
+    kind: str,
+    robot: SILO6,
+    config: LocalizationConfig | None = None,
+    datum: Datum | None = None,
+) -> Localizer:
+    """An estimator by name: ``odometry``, ``dr1`` (encoders + compass), ``dr2`` (dr1 + roll
+    method) or ``ekf`` (dr2/dr1 prediction + DGPS). ``datum`` is needed for the EKF's NMEA
+    positions (defaults to the thesis datum, UTM 30N)."""
+    cfg = config or LocalizationConfig()
+    cfg.validate()
+    if kind == "odometry":
+        return OdometryLocalizer(robot, cfg.odometry)
+    if kind in ("dr1", "dr2"):
+        dr = replace(cfg.ekf.dead_reckoning, use_roll_method=(kind == "dr2"))
+        return DeadReckoningLocalizer(robot, dr)
+    if kind == "ekf":
+        return EkfLocalizer(robot, cfg.ekf, datum or Datum())
+    raise ValueError(f"localization kind must be one of {KINDS}, got {kind!r}")
+
+
+__all__ = [
+    "KINDS",
+    "DeadReckoningConfig",
+    "EkfConfig",
+    "LocalizationConfig",
+    "Localizer",
+    "OdometryConfig",
+    "PoseEstimate",
+    "make_localizer",
+    "np",
+]

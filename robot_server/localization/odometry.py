@@ -1,0 +1,226 @@
+"""Leg odometry (thesis 6.4.1.2): body motion from the support feet seen by the encoders.
+
+Between two frames the feet that stayed in support are fixed in the world, so the body's planar
+motion is the rigid 2-D transform that carries their current body-frame positions onto their
+previous ones (``SILO6.forward_kinematics`` of the encoder angles). The odometry estimator
+integrates those increments, heading included (the thesis's odometry did not track heading at
+all; here it is integrated from the feet, so it drifts only by what the feet cannot see:
+backlash slides and yaw slips).
+
+Also here: the pose estimate type every estimator returns, and the body-frame dead-reckoning
+noise model shared by odometry, dr1/dr2 and the EKF (erratum 3: built along/across track and
+rotated, never cos θ / sin θ on a diagonal).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robot_server.model import SILO6
+from robot_server.port import SensorFrame
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """What every estimator returns for one frame.
+
+    - ``t`` [s]; ``x``, ``y`` [m] local east/north; ``yaw`` [rad] CCW from east.
+    - ``P`` (3, 3) covariance of (x, y, yaw) [m², m·rad, rad²].
+    - ``fix_quality`` ρ and ``hdop`` of the last GGA fix seen (0 / nan: none yet).
+    - ``sigma_xy`` [m]: sqrt of the largest eigenvalue of the position covariance.
+    - ``budget_exceeded``: k·sigma_xy above the configured limit (robot should stop and wait).
+    - ``innovation`` (2,) [m] and ``mahalanobis2`` [-] of the last DGPS fix processed (nan
+      if none); ``rejected_fixes``: fixes refused so far (gate, quality or parse).
+    - ``support_feet``: number of feet used by the odometry in this frame.
+    """
+
+    t: float
+    x: float
+    y: float
+    yaw: float
+    P: np.ndarray
+    fix_quality: int = 0
+    hdop: float = float("nan")
+    budget_exceeded: bool = False
+    sigma_xy: float = 0.0
+    innovation: tuple[float, float] = (float("nan"), float("nan"))
+    mahalanobis2: float = float("nan")
+    rejected_fixes: int = 0
+    support_feet: int = 0
+
+
+@dataclass(frozen=True)
+class DeadReckoningNoise:
+    """Body-frame noise of one dead-reckoning increment (erratum 3 replaces eq. 6.7/6.9).
+
+    Variances grow with the distance travelled ``s`` [m] and the turn ``|Δψ|`` [rad]:
+    var_along = ``along_var_per_m``·s + ``floor_var_m2``, var_across likewise, and
+    var_yaw = ``yaw_var_per_m``·s + ``yaw_var_per_rad``·|Δψ| + ``yaw_floor_var``. Each tripod lift
+    (load transfer: backlash, foot slip; thesis 6.2.2) adds ``along_var_per_lift``,
+    ``across_var_per_lift`` [m²] and ``yaw_var_per_lift`` [rad²]: on a walking robot most of the
+    dead-reckoning error arrives at the tripod changes, not continuously.
+    """
+
+    along_var_per_m: float = 2e-6
+    across_var_per_m: float = 2e-6
+    floor_var_m2: float = 1e-10
+    yaw_var_per_m: float = 1e-6
+    yaw_var_per_rad: float = 1e-5
+    yaw_floor_var: float = 1e-10
+    along_var_per_lift: float = 4e-6
+    across_var_per_lift: float = 4e-6
+    yaw_var_per_lift: float = 1e-6
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first negative variance."""
+        for name in self.__dataclass_fields__:
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0.0):
+                raise ValueError(f"noise.{name} must be a finite variance >= 0, got {v}")
+
+    def body_covariance(self, dx_b: float, dy_b: float, dyaw: float, lifts: int) -> np.ndarray:
+        """(3, 3) covariance of (Δx_b, Δy_b, Δψ) in the body frame, along = body x."""
+        s = float(np.hypot(dx_b, dy_b))
+        va = self.along_var_per_m * s + self.floor_var_m2 + self.along_var_per_lift * lifts
+        vc = self.across_var_per_m * s + self.floor_var_m2 + self.across_var_per_lift * lifts
+        vy = (
+            self.yaw_var_per_m * s
+            + self.yaw_var_per_rad * abs(dyaw)
+            + self.yaw_floor_var
+            + self.yaw_var_per_lift * lifts
+        )
+        return np.diag([va, vc, vy])
+
+
+def world_covariance(body_cov: np.ndarray, yaw: float) -> np.ndarray:
+    """Rotate a body-frame (3, 3) increment covariance to the world frame: R Σ Rᵀ
+    (erratum 3), R = rotation by ``yaw`` [rad] on the (x, y) block."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return R @ body_cov @ R.T
+
+
+def rigid_fit_2d(p_from: np.ndarray, p_to: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares rigid 2-D transform (dx, dy, dψ) with p_to ≈ R(dψ) p_from + (dx, dy).
+
+    ``p_from``, ``p_to``: (N, ≥2) matching points [m], N ≥ 2 (closed-form 2-D Kabsch)."""
+    a = np.asarray(p_from, float)[:, :2]
+    b = np.asarray(p_to, float)[:, :2]
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    a0, b0 = a - ca, b - cb
+    dpsi = float(np.arctan2(np.sum(a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0]), np.sum(a0 * b0)))
+    c, s = np.cos(dpsi), np.sin(dpsi)
+    t = cb - np.array([c * ca[0] - s * ca[1], s * ca[0] + c * ca[1]])
+    return float(t[0]), float(t[1]), dpsi
+
+
+@dataclass(frozen=True)
+class OdometryStep:
+    """One odometry increment in the previous body frame: ``dx_b``, ``dy_b`` [m], ``dyaw``
+    [rad]; ``feet`` used; ``ok`` False when fewer than ``min_support_feet`` stayed down (then
+    the increment is zero)."""
+
+    dx_b: float
+    dy_b: float
+    dyaw: float
+    feet: int
+    ok: bool
+
+
+class LegOdometry:
+    """Stateful support-feet odometry: feed frames, get body-frame increments.
+
+    ``min_support_feet`` (≥ 2) feet must be in contact in both frames for a rigid fit."""
+
+    def __init__(self, robot: SILO6, min_support_feet: int = 3) -> None:
+        if min_support_feet < 2:
+            raise ValueError(f"min_support_feet must be >= 2, got {min_support_feet}")
+        self.robot = robot
+        self.min_support_feet = min_support_feet
+        self._feet: np.ndarray | None = None
+        self._contact: np.ndarray | None = None
+
+    def step(self, joint_angles: np.ndarray, contact: np.ndarray) -> OdometryStep:
+        """Increment since the previous call from encoder angles (6, 3) [rad] and contacts (6,)."""
+        feet = self.robot.forward_kinematics(np.asarray(joint_angles, float))
+        contact = np.asarray(contact, bool)
+        if self._feet is None or self._contact is None:
+            self._feet, self._contact = feet, contact
+            return OdometryStep(0.0, 0.0, 0.0, int(contact.sum()), False)
+        both = contact & self._contact
+        n = int(both.sum())
+        if n < self.min_support_feet:
+            out = OdometryStep(0.0, 0.0, 0.0, n, False)
+        else:
+            # The support feet are world-fixed: previous body frame ← current body frame.
+            dx, dy, dpsi = rigid_fit_2d(feet[both], self._feet[both])
+            out = OdometryStep(dx, dy, dpsi, n, True)
+        self._feet, self._contact = feet, contact
+        return out
+
+
+def compose(x: float, y: float, yaw: float, dx_b: float, dy_b: float) -> tuple[float, float]:
+    """World position after moving (dx_b, dy_b) [m] in a body frame at heading ``yaw`` (eq. 6.2:
+    the fixed-frame increments ΔX₁, ΔX₂)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return x + c * dx_b - s * dy_b, y + s * dx_b + c * dy_b
+
+
+def sigma_xy(P: np.ndarray) -> float:
+    """sqrt of the largest eigenvalue of the (2, 2) position block [m]."""
+    a, b, d = P[0, 0], P[0, 1], P[1, 1]
+    lam = 0.5 * (a + d) + np.sqrt(max(0.25 * (a - d) ** 2 + b * b, 0.0))
+    return float(np.sqrt(max(lam, 0.0)))
+
+
+@dataclass(frozen=True)
+class OdometryConfig:
+    """Odometry estimator parameters: initial pose (``x0``, ``y0`` [m], ``yaw0`` [rad]),
+    ``min_support_feet``, the increment ``noise`` model."""
+
+    x0: float = 0.0
+    y0: float = 0.0
+    yaw0: float = 0.0
+    min_support_feet: int = 3
+    noise: DeadReckoningNoise = field(default_factory=DeadReckoningNoise)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad parameter."""
+        if self.min_support_feet < 2 or self.min_support_feet > 6:
+            raise ValueError(
+                f"odometry.min_support_feet must be in [2, 6], got {self.min_support_feet}"
+            )
+        self.noise.validate()
+
+
+class OdometryLocalizer:
+    """Pure leg odometry: position and heading both integrated from the support feet."""
+
+    kind = "odometry"
+
+    def __init__(self, robot: SILO6, config: OdometryConfig | None = None) -> None:
+        self.config = config or OdometryConfig()
+        self.config.validate()
+        self.odometry = LegOdometry(robot, self.config.min_support_feet)
+        self.x, self.y, self.yaw = self.config.x0, self.config.y0, self.config.yaw0
+        self.P = np.zeros((3, 3))
+        self._lifted = np.zeros(6, bool)
+
+    def update(self, frame: SensorFrame) -> PoseEstimate:
+        """Integrate one frame's odometry increment; P grows with the body-frame noise."""
+        st = self.odometry.step(frame.joint_angles, frame.contact)
+        contact = np.asarray(frame.contact, bool)
+        lifts = int(np.any(~contact & ~self._lifted))
+        self._lifted = ~contact
+        self.x, self.y = compose(self.x, self.y, self.yaw, st.dx_b, st.dy_b)
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        F = np.array([[1, 0, -s * st.dx_b - c * st.dy_b], [0, 1, c * st.dx_b - s * st.dy_b],
+                      [0, 0, 1]])
+        Q = world_covariance(self.config.noise.body_covariance(st.dx_b, st.dy_b, st.dyaw, lifts),
+                             self.yaw)
+        self.P = F @ self.P @ F.T + Q
+        self.yaw = float((self.yaw + st.dyaw + np.pi) % (2 * np.pi) - np.pi)
+        return PoseEstimate(frame.t, self.x, self.y, self.yaw, self.P.copy(),
+                            sigma_xy=sigma_xy(self.P), support_feet=st.feet)

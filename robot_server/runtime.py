@@ -1,0 +1,581 @@
+"""The robot server: the control loop and its Zenoh I/O (DESIGN "robot_server", SPEC §5).
+
+One ``RobotServer`` runs one robot: every control period ``period_s`` it reads the hardware
+port, localizes, asks the mission's path tracker or the teleop stream for a gait command,
+gates it through the safety state machine, runs the gait and commands the joints
+(``robot_server.controller.Controller``). Around the loop it
+
+- declares the liveliness token ``dylema/robot/<rid>/alive``;
+- publishes ``state`` (``RobotState``) at ``state_rate_hz`` and ``event``s;
+- serves the RPC queryable ``dylema/robot/<rid>/rpc/*`` (validated; precise error replies);
+- subscribes to the teleop stream and to the stations' liveliness (link-loss policy);
+- records every alarm in the SQLite outbox before publishing it (``record_alarm``);
+- takes the local e-stop from SIGUSR1 or from a file appearing (``estop_file``).
+
+Threads: Zenoh runs the callbacks on its own threads; they and the control loop share the
+robot's state under one lock, so an RPC acts between two ticks and its reply reports the state
+it left. The control loop runs in the caller's thread (``run``).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from protocol import codec, keys
+from protocol import messages as m
+from protocol.codec import ProtocolError
+from protocol.session import SessionOptions, open_session
+from robot_server.gait.types import GaitCommand, GaitMode, StopReason
+from robot_server.localization.nmea import GgaFix, parse_gga
+from robot_server.localization.odometry import PoseEstimate
+from robot_server.mission import Mission
+from robot_server.model import LEG_NAMES
+from robot_server.outbox import AlarmOutbox
+from robot_server.port import HardwarePort, SensorFrame
+from robot_server.safety import Reason, Rejected, SafetyMachine, SafetyParams, SafetyState
+
+ZERO = GaitCommand()
+
+
+@dataclass(frozen=True)
+class RuntimeParams:
+    """Robot server parameters.
+
+    - ``robot_id``: the ``<rid>`` of the keys (letters, digits, ``_``, ``-``).
+    - ``period_s`` [s] (0.01–1, default 0.1 = the thesis's 10 Hz): control period (robot time).
+    - ``rate`` (0.1–100, default 1): robot time / wall time; > 1 runs a simulator faster than
+      real time (tests, batch); 1 on a real robot.
+    - ``state_rate_hz`` [Hz] (1–20, default 10): telemetry rate, robot time.
+    - ``dgps_timeout_s`` [s] (default 2): no valid GGA for this long = fix lost (quality 0).
+    - ``safety``: ``SafetyParams`` (deadman, localization budget, stall timeout, link policy).
+    """
+
+    robot_id: str = "silo6"
+    period_s: float = 0.1
+    rate: float = 1.0
+    state_rate_hz: float = 10.0
+    dgps_timeout_s: float = 2.0
+    safety: SafetyParams = field(default_factory=SafetyParams)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first parameter out of bounds."""
+        keys.check_id("robot_id", self.robot_id)
+        if not 0.01 <= self.period_s <= 1.0:
+            raise ValueError(f"period_s must be in [0.01, 1] s, got {self.period_s}")
+        if not 0.1 <= self.rate <= 100.0:
+            raise ValueError(f"rate must be in [0.1, 100], got {self.rate}")
+        if not 1.0 <= self.state_rate_hz <= 20.0:
+            raise ValueError(f"state_rate_hz must be in [1, 20] Hz, got {self.state_rate_hz}")
+        if not self.dgps_timeout_s > 0:
+            raise ValueError(f"dgps_timeout_s must be > 0 s, got {self.dgps_timeout_s}")
+        self.safety.validate()
+
+
+class RobotServer:
+    """One robot on the Zenoh network.
+
+    ``port`` the hardware (a simulator backend or a driver); ``controller`` the per-tick
+    pipeline (``robot_server.controller.Controller``); ``outbox`` the alarm outbox;
+    ``datum`` the field datum copied into alarms; ``localization`` the name of the estimator
+    the controller trusts (telemetry). Call ``open(session_options)``, then ``run()``.
+    """
+
+    def __init__(self, params: RuntimeParams, port: HardwarePort, controller: Any,
+                 outbox: AlarmOutbox, *, datum: m.Datum | None = None,
+                 localization: str = "ekf", estop_file: str | Path | None = None,
+                 tick_hooks: tuple[Callable[[RobotServer, SensorFrame, Any], None], ...] = ()
+                 ) -> None:
+        params.validate()
+        self.params = params
+        self.rid = params.robot_id
+        self.port = port
+        self.controller = controller
+        self.outbox = outbox
+        self.datum = datum
+        self.localization = localization
+        self.estop_file = Path(estop_file) if estop_file else None
+        self.tick_hooks = tick_hooks
+        self.safety = SafetyMachine(params.safety)
+        self.state_rate_hz = params.state_rate_hz
+        self.mission: Mission | None = None
+        self.tick_count = 0
+        self._lock = threading.RLock()
+        self._t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._local_estop = threading.Event()
+        self._teleop: m.TeleopCommand | None = None
+        self._teleop_seq: dict[str, int] = {}
+        self._stations: set[str] = set()
+        self._stations_before = 0
+        self._hold_q: np.ndarray | None = None
+        self._last_q: np.ndarray | None = None
+        self._estimate: Any = None
+        self._result: Any = None
+        self._frame: SensorFrame | None = None
+        self._command = ZERO
+        self._fix_quality = 0
+        self._hdop: float | None = None
+        self._last_fix_t: float | None = None
+        self._state_seq = 0
+        self._event_seq = 0
+        self._session: zenoh.Session | None = None
+        self._pub_state: Any = None
+        self._pub_event: Any = None
+        self._decls: list[Any] = []
+        self._bad_input_note = 0.0
+        self._pending_gait_events: list[str] = []
+
+    # ------------------------------------------------------------------ clock
+    def uptime(self) -> float:
+        """Wall-clock seconds since the server started: the safety machine's clock."""
+        return time.monotonic() - self._t0
+
+    # ------------------------------------------------------------------ Zenoh
+    def open(self, opts: SessionOptions) -> None:
+        """Open the session and declare everything (token, publishers, queryable,
+        subscribers)."""
+        s = self._session = open_session(opts)
+        self._pub_state = s.declare_publisher(
+            keys.state(self.rid), congestion_control=zenoh.CongestionControl.DROP)
+        self._pub_event = s.declare_publisher(keys.event(self.rid))
+        self._decls += [
+            s.declare_queryable(keys.rpc_all(self.rid), self._on_query),
+            s.declare_subscriber(keys.teleop(self.rid), self._on_teleop),
+            s.liveliness().declare_subscriber(keys.ALL_STATIONS_ALIVE, self._on_station,
+                                              history=True),
+        ]
+        self._token = s.liveliness().declare_token(keys.alive(self.rid))
+        self.event("info", "online", f"robot {self.rid} online")
+
+    def close(self) -> None:
+        """Undeclare and close the session, the port and the outbox."""
+        self._stop.set()
+        if self._session is not None:
+            try:
+                self._token.undeclare()
+                for d in self._decls:
+                    d.undeclare()
+            finally:
+                self._session.close()
+                self._session = None
+        self.port.close()
+        self.outbox.close()
+
+    def request_local_estop(self) -> None:
+        """Local e-stop (signal handler safe: only sets a flag read by the next tick)."""
+        self._local_estop.set()
+
+    def stop(self) -> None:
+        """Make ``run`` return after the current tick."""
+        self._stop.set()
+
+    # ------------------------------------------------------------------ publishing
+    def event(self, level: str, code: str, text: str) -> None:
+        """Publish an ``Event``."""
+        with self._lock:
+            self._event_seq += 1
+            ev = m.Event(robot_id=self.rid, t=self._robot_t(), seq=self._event_seq,
+                         level=level, code=code, text=text)  # type: ignore[arg-type]
+        if self._pub_event is not None:
+            self._pub_event.put(codec.encode(ev))
+
+    def record_alarm(self, *, t: float, x: float, y: float, sigma_m: float, signal: float,
+                     fix_quality: int | None = None, hdop: float | None = None) -> m.Alarm:
+        """Record an alarm durably in the outbox, then publish it on
+        ``dylema/robot/<rid>/alarm/<id>``; returns it. ``t`` [s] robot time; ``x``, ``y`` [m]
+        local frame; ``sigma_m`` [m]; ``signal`` detector signal; DGPS fix quality and HDOP
+        default to the robot's current ones. The detector calls this (e.g. from a tick hook).
+        """
+        alarm = self.outbox.record_alarm(
+            t=t, x=x, y=y, sigma_m=sigma_m, signal=signal,
+            fix_quality=self._fix_quality if fix_quality is None else fix_quality,
+            hdop=self._hdop if hdop is None else hdop,
+            mission_id=self.mission.mission_id if self.mission else None, datum=self.datum)
+        if self._session is not None:
+            self._session.put(keys.alarm(self.rid, alarm.id), codec.encode(alarm))
+        return alarm
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_station(self, sample: zenoh.Sample) -> None:
+        sid = keys.station_id_of(str(sample.key_expr))
+        if sid is None:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._stations.add(sid)
+            else:
+                self._stations.discard(sid)
+            n = len(self._stations)
+        self.event("info", "station_" + ("up" if sample.kind == zenoh.SampleKind.PUT else "down"),
+                   f"station {sid} {'connected' if sample.kind == zenoh.SampleKind.PUT else 'lost'}"
+                   f" ({n} alive)")
+
+    def _on_teleop(self, sample: zenoh.Sample) -> None:
+        try:
+            cmd = codec.decode(sample.payload, m.TeleopCommand)
+        except ProtocolError as e:
+            self._note_bad_input(f"teleop command refused: {e.message}")
+            return
+        with self._lock:
+            sid = cmd.station or ""
+            if cmd.seq <= self._teleop_seq.get(sid, -1):
+                return  # late or repeated: the newer command already acts
+            try:
+                self.safety.teleop(self.uptime(), self.tick_count)
+            except Rejected as e:
+                self._note_bad_input(str(e))
+                return
+            self._teleop_seq[sid] = cmd.seq
+            self._teleop = cmd
+        self._flush_safety_events()
+
+    def _note_bad_input(self, text: str) -> None:
+        # Rate-limited: a station streaming bad commands at 20 Hz must not flood the events.
+        now = self.uptime()
+        if now - self._bad_input_note >= 1.0:
+            self._bad_input_note = now
+            self.event("warning", "bad_input", text)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        verb = keys.verb_of(str(query.key_expr))
+        try:
+            req = codec.decode_request(verb or "", query.payload if query.payload else b"")
+            reply = self.handle(verb or "", req)
+        except ProtocolError as e:
+            payload = codec.error_reply(verb, e)
+        except Exception as e:  # noqa: BLE001 - a bug must not kill the robot: report it
+            payload = codec.error_reply(verb, ProtocolError("internal", f"{type(e).__name__}: {e}"))
+        else:
+            payload = codec.encode(reply)
+        query.reply(query.key_expr, payload)
+        self._flush_safety_events()
+
+    # ------------------------------------------------------------------ RPC logic
+    def handle(self, verb: str, req: Any) -> m.Reply:
+        """Carry out a validated request; ``ProtocolError`` (``rejected``/``invalid``) if it
+        cannot be. Public so that tests and local tools can drive a robot without Zenoh."""
+        now, tick = self.uptime(), self.tick_count
+        try:
+            if verb == "mission.load":
+                return self._load(req)
+            with self._lock:
+                if verb.startswith("mission.") and req.mission_id is not None and (
+                        self.mission is None or req.mission_id != self.mission.mission_id):
+                    raise ProtocolError("rejected", f"mission_id {req.mission_id!r} is not the "
+                                        "loaded mission")
+                if verb == "mission.start":
+                    self.safety.start(now, tick)
+                    self._teleop = None
+                elif verb == "mission.pause":
+                    self.safety.pause(now, tick)
+                elif verb == "mission.resume":
+                    self.safety.resume(now, tick)
+                    self._teleop = None
+                elif verb == "mission.abort":
+                    self.safety.abort(now, tick)
+                    self.mission = None
+                elif verb == "estop":
+                    if req.action == "engage":
+                        self._engage_estop(local=False)
+                    else:
+                        self.safety.reset_estop(now, tick)
+                        self._hold_q = None
+                elif verb == "mode":
+                    if req.link_policy is not None:
+                        self.safety.set_link_policy(req.link_policy)
+                    return m.ModeReply(ok=True, link_policy=self.safety.params.link_policy)
+                elif verb == "config":
+                    return self._config(req)
+                elif verb == "alarms":
+                    alarms, more = self.outbox.since(req.since_seq, req.limit)
+                    return m.AlarmsReply(ok=True, alarms=alarms, more=more,
+                                         last_seq=self.outbox.last_seq)
+                else:  # decode_request already refused unknown verbs
+                    raise ProtocolError("unknown_verb", f"unknown verb {verb!r}")
+                return m.StatusReply(ok=True, safety=self._safety_info(),
+                                     mission=self.mission.progress() if self.mission else None)
+        except Rejected as e:
+            raise ProtocolError("rejected", str(e)) from None
+
+    def _engage_estop(self, *, local: bool) -> None:
+        with self._lock:
+            if self.safety.status.state is not SafetyState.ESTOPPED:
+                # Freeze the joints where they were last commanded: nothing moves from the
+                # next command on (≤ 1 control period after the request).
+                self._hold_q = None if self._last_q is None else self._last_q.copy()
+            self.safety.estop(self.uptime(), self.tick_count, local=local)
+            self._teleop = None
+
+    def _load(self, req: m.MissionLoadRequest) -> m.MissionLoadReply:
+        with self._lock:
+            st = self.safety.status.state
+            if st in (SafetyState.MISSION, SafetyState.PAUSED):
+                raise Rejected(f"a mission is {st.value}: abort it first")
+            if st is SafetyState.ESTOPPED:
+                raise Rejected("e-stop engaged: reset it first")
+            pose = self._pose()
+        try:  # planning may take a while: outside the lock, the loop keeps running
+            mission = Mission.load(req, (pose[0], pose[1]), self._tracking_params())
+        except ValueError as e:
+            raise ProtocolError("invalid", f"mission: {e}") from None
+        with self._lock:
+            self.safety.load_mission(self.uptime(), self.tick_count)
+            self.mission = mission
+        self.event("info", "mission_loaded",
+                   f"mission {mission.mission_id} loaded: {len(mission.path)} segments, "
+                   f"{mission.path.length:.2f} m")
+        return m.MissionLoadReply(ok=True, mission_id=mission.mission_id,
+                                  segments=len(mission.path), length_m=mission.path.length,
+                                  path=[(float(x), float(y)) for x, y in mission.path.points])
+
+    def _config(self, req: m.ConfigRequest) -> m.ConfigReply:
+        p = self.safety.params
+        changes = {k: getattr(req, k) for k in ("deadman_s", "localization_budget_m",
+                                                "stall_timeout_s") if getattr(req, k) is not None}
+        if changes:
+            try:
+                self.safety.set_params(replace(p, **changes))
+            except ValueError as e:
+                raise ProtocolError("invalid", str(e)) from None
+        if req.state_rate_hz is not None:
+            self.state_rate_hz = req.state_rate_hz
+        p = self.safety.params
+        return m.ConfigReply(ok=True, deadman_s=p.deadman_s,
+                             localization_budget_m=p.localization_budget_m,
+                             stall_timeout_s=p.stall_timeout_s, state_rate_hz=self.state_rate_hz,
+                             control_period_s=self.params.period_s)
+
+    def _tracking_params(self) -> Any:
+        return None
+
+    # ------------------------------------------------------------------ control loop
+    def run(self, max_ticks: int | None = None) -> None:
+        """Run the control loop at ``period_s / rate`` wall seconds per tick until ``stop``
+        (or ``max_ticks``). Deadlines are absolute, so jitter does not accumulate."""
+        wall_period = self.params.period_s / self.params.rate
+        next_t = time.monotonic()
+        n = 0
+        while not self._stop.is_set() and (max_ticks is None or n < max_ticks):
+            self.tick()
+            n += 1
+            next_t += wall_period
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_t = time.monotonic()  # overran: restart the schedule, do not burst
+
+    def tick(self) -> None:
+        """One control period: sense, localize, decide, act, publish."""
+        dt = self.params.period_s
+        frame = self.port.read()
+        with self._lock:
+            self.tick_count += 1
+            now, tick = self.uptime(), self.tick_count
+            self._frame = frame
+            self._update_fix(frame)
+            if self._local_estop.is_set() or (self.estop_file and self.estop_file.exists()):
+                self._local_estop.clear()
+                self._engage_estop(local=True)
+            estimate = self.controller.estimate(frame)
+            self._estimate = estimate
+            stations = len(self._stations)
+            self.safety.tick(now, tick, position_sigma_m=float(estimate.sigma_xy),
+                             budget_exceeded=bool(estimate.budget_exceeded),
+                             stability_stop=self._gait_stop(StopReason.STABILITY),
+                             no_foothold=self._gait_stop(StopReason.NO_FOOTHOLD),
+                             stations=stations, stations_before=self._stations_before)
+            self._stations_before = stations
+            if self.safety.status.state is SafetyState.ESTOPPED:
+                if self._hold_q is None:
+                    self._hold_q = np.array(frame.joint_angles, float)
+                self.port.command(self._hold_q)
+                self._command = ZERO
+            else:
+                cmd = self._decide(estimate, dt)
+                result = self.controller.act(frame, estimate, cmd, dt)
+                self._result = result
+                self._command = cmd
+                self._last_q = np.array(result.joint_targets, float)
+                self.port.command(self._last_q)
+                for text in getattr(result.gait, "events", ()):
+                    self._pending_gait_events.append(text)
+            self.port.step(dt)
+        for hook in self.tick_hooks:
+            hook(self, frame, estimate)
+        self._flush_safety_events()
+        if self._pending_gait_events:
+            events, self._pending_gait_events = self._pending_gait_events, []
+            for text in events:
+                self.event("info", "gait", text)
+        k = max(1, round(1.0 / (self.state_rate_hz * dt)))
+        if tick % k == 0:
+            self.publish_state()
+
+    def _decide(self, estimate: Any, dt: float) -> GaitCommand:
+        source = self.safety.moving_source
+        if source == "teleop" and self._teleop is not None:
+            c = self._teleop
+            return GaitCommand(crab_angle=c.crab_angle, speed=c.speed, yaw_rate=c.yaw_rate,
+                               mode=GaitMode(c.mode))
+        if source == "mission" and self.mission is not None:
+            x, y, yaw = self._pose()
+            cmd = self.mission.step(x, y, yaw, dt)
+            if self.mission.done:
+                self.safety.mission_done(self.uptime(), self.tick_count)
+                return ZERO
+            return cmd
+        return ZERO
+
+    def _gait_stop(self, reason: StopReason) -> bool:
+        g = getattr(self._result, "gait", None)
+        return g is not None and g.stop_reason is reason
+
+    def _update_fix(self, frame: SensorFrame) -> None:
+        for line in frame.nmea:
+            fix = parse_gga(line)
+            if isinstance(fix, GgaFix):
+                self._fix_quality, self._hdop, self._last_fix_t = fix.quality, fix.hdop, frame.t
+        lost = self._last_fix_t is None or frame.t - self._last_fix_t > self.params.dgps_timeout_s
+        if lost and self._fix_quality != 0:
+            self._fix_quality, self._hdop = 0, None
+            self._pending_gait_events.append("DGPS fix lost")
+
+    def _robot_t(self) -> float:
+        return float(self._frame.t) if self._frame is not None else 0.0
+
+    def _pose(self) -> tuple[float, float, float]:
+        """The estimated (x [m], y [m], yaw [rad]); before the first tick, the first frame's."""
+        est = self._estimate
+        if est is None:
+            est = self.controller.estimate(self.port.read())
+        return (float(est.x), float(est.y), float(est.yaw))
+
+    def _safety_info(self) -> m.SafetyInfo:
+        s = self.safety.status
+        return m.SafetyInfo(state=s.state.value, reason=s.reason.value, since=s.since,
+                            tick=s.tick, detail=s.detail,
+                            link_policy=self.safety.params.link_policy,
+                            stations=len(self._stations))
+
+    def _flush_safety_events(self) -> None:
+        with self._lock:
+            changes = self.safety.take_changes()
+        for st in changes:
+            alarming = st.state in (SafetyState.STOPPED, SafetyState.ESTOPPED)
+            level = "warning" if alarming or st.reason is Reason.LINK_LOST else "info"
+            code, text = st.state.value, st.state.value
+            if st.reason is not Reason.NONE:
+                code, text = f"{code}:{st.reason.value}", f"{text} ({st.reason.value})"
+            self.event(level, code, text + (f": {st.detail}" if st.detail else ""))
+
+    def state_message(self) -> m.RobotState:
+        """The current telemetry."""
+        with self._lock:
+            return self._state_message()
+
+    def _state_message(self) -> m.RobotState:
+        frame, res, est = self._frame, self._result, self._estimate
+        sensed = getattr(res, "sensed", None)
+        pose = None if sensed is None else sensed.pose
+        if pose is not None:
+            pose_msg = _pose_msg(pose)
+        elif est is not None:
+            pose_msg = m.Pose(x=float(est.x), y=float(est.y), yaw=float(est.yaw))
+        else:
+            pose_msg = m.Pose(x=0.0, y=0.0)
+        gait = getattr(res, "gait", None)
+        q = np.zeros((6, 3)) if frame is None else np.asarray(frame.joint_angles, float)
+        legs: list[m.LegState] = []
+        if gait is not None and pose is not None:
+            feet_w = pose.to_world(np.asarray(gait.feet_body, float))
+            for i, name in enumerate(LEG_NAMES):
+                legs.append(m.LegState(name=name, phase=gait.phases[i].value,
+                                       support=bool(gait.support[i]),
+                                       foot=tuple(map(float, feet_w[i])),  # type: ignore[arg-type]
+                                       joints=tuple(map(float, q[i]))))  # type: ignore[arg-type]
+        cmd = self._command
+        bv = gait.body_velocity if gait is not None else (0.0,) * 6
+        self._state_seq += 1
+        truth = None if frame is None or frame.truth is None else _pose_msg(frame.truth)
+        teleop_t = self.safety.last_teleop
+        return m.RobotState(
+            robot_id=self.rid, t=self._robot_t(), tick=self.tick_count, seq=self._state_seq,
+            pose=pose_msg, cov=_cov_of(est), localization=self.localization,
+            gait=cmd.mode.value, crab_angle=cmd.crab_angle, speed=cmd.speed,
+            yaw_rate=cmd.yaw_rate, body_speed=float(math.hypot(bv[0], bv[1])),
+            stability_margin=float(getattr(gait, "stability_margin", 0.0)),
+            kinematic_margin=float(getattr(gait, "kinematic_margin", 0.0)),
+            stop_reason=gait.stop_reason.value if gait is not None else "none",
+            legs=tuple(legs), fix_quality=self._fix_quality, hdop=self._hdop,
+            mission=self.mission.progress() if self.mission else None,
+            safety=self._safety_info(), true_pose=truth, last_teleop_t=teleop_t,
+            uptime=self.uptime(),
+        )
+
+    def publish_state(self) -> None:
+        """Publish ``RobotState`` once."""
+        msg = self.state_message()
+        if self._pub_state is not None:
+            self._pub_state.put(codec.encode(msg))
+
+
+def _pose_msg(p: Any) -> m.Pose:
+    return m.Pose(x=float(p.x), y=float(p.y), z=float(p.z), roll=float(p.roll),
+                  pitch=float(p.pitch), yaw=float(p.yaw))
+
+
+def _cov_of(estimate: PoseEstimate | None) -> tuple[float, ...]:
+    if estimate is None:
+        return (0.0,) * 9
+    return tuple(float(v) for v in np.asarray(estimate.P, float)[:3, :3].ravel())
+
+
+def build_simulated_robot(scenario_path: str | Path) -> tuple[HardwarePort, Any, m.Datum, str]:
+    """The simulated robot of a scenario file: ``(port, controller, datum, localization)``.
+
+    Builds what the headless runner builds (``sim.run.run_scenario``): the world, the backend
+    (kinematic or MuJoCo) with its sensor suite, the robot's terrain map, the free gait and
+    the localizer the scenario names. The scenario's ``mission`` is ignored: missions come over
+    Zenoh. Raises ``ValueError`` (``sim.scenario.ScenarioError``) naming a bad key.
+    """
+    from robot_server.controller import Controller
+    from robot_server.gait.free_gait import FreeGait
+    from robot_server.localization import LocalizationConfig, make_localizer
+    from robot_server.model import SILO6
+    from sim.run import build_backend
+    from sim.scenario import load_scenario
+    from sim.world import terrain_map_from
+
+    sc = load_scenario(scenario_path)
+    robot = SILO6()
+    world = sc.world()
+    sensors = None
+    if sc.localization != "truth" or sc.sensors:
+        from sim.sensors import SensorsConfig, SensorSuite
+
+        cfg = SensorsConfig.from_dict({k: v for k, v in sc.sensors.items() if k != "detector"})
+        sensors = SensorSuite(cfg, sc.datum, sc.seed + 1)
+    port = build_backend(sc, world, robot, sensors)
+    tmap = terrain_map_from(world, sc.terrain_map.uncertainty_m, sc.terrain_map.height_error_m,
+                            seed=sc.seed + 2)
+    first = port.read()
+    gait = FreeGait(robot, sc.gait, tmap,
+                    initial_feet_body=robot.forward_kinematics(first.joint_angles))
+    localizer = None
+    if sc.localization != "truth":
+        lcfg = LocalizationConfig.from_dict(sc.localization_config).with_start(
+            sc.start.x, sc.start.y, math.radians(sc.start.yaw_deg))
+        localizer = make_localizer(sc.localization, robot, lcfg, sc.datum)
+    controller = Controller(robot, gait, localizer, terrain_height=tmap.height)
+    datum = m.Datum(epsg=sc.datum.epsg, easting=sc.datum.easting, northing=sc.datum.northing)
+    return port, controller, datum, sc.localization

@@ -1,0 +1,289 @@
+"""The robot's safety state machine (pure logic; the caller passes the time).
+
+States (``SafetyState``) and what moves between them::
+
+    idle ──teleop cmd──▶ teleop ──deadman / gait stop──▶ stopped(reason)
+      │                                                    │  ▲
+      └─mission.start─▶ mission ──mission.pause────▶ paused │  │
+                          │  ▲ ──link lost (pause)─▶ paused │  │
+                          │  └──────mission.resume──────────┘  │
+                          └──localization / stability / no foothold──┘
+    any ──estop (station or local signal)──▶ estopped ──reset──▶ idle (mission kept paused)
+
+``stopped`` is left by the operator: ``mission.resume`` (when a mission is loaded) or a teleop
+command. ``estopped`` is latched: only ``reset`` leaves it. Link loss follows
+``SafetyParams.link_policy`` (pause, the default, or continue autonomously).
+
+Times are the robot's monotonic clock [s]; every method takes ``now`` explicitly, so the
+machine is deterministic and unit-testable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from enum import StrEnum
+
+
+class SafetyState(StrEnum):
+    """What the robot is allowed to do."""
+
+    IDLE = "idle"
+    """Standing, no command source: body speed 0, gait keeps its legs on the ground."""
+    TELEOP = "teleop"
+    """Following the teleoperation stream; the deadman stops it when the stream stops."""
+    MISSION = "mission"
+    """Following the loaded mission autonomously (path tracker → gait)."""
+    PAUSED = "paused"
+    """Mission suspended by an operator or by link loss; ``mission.resume`` continues it."""
+    STOPPED = "stopped"
+    """Stopped by a safety condition (``Reason``); the operator must resume or drive."""
+    ESTOPPED = "estopped"
+    """Emergency stop: joints frozen where they are; latched until ``estop reset``."""
+
+
+class Reason(StrEnum):
+    """Why the robot is paused, stopped or estopped."""
+
+    NONE = "none"
+    OPERATOR = "operator"
+    """Paused by an operator's ``mission.pause``."""
+    DEADMAN = "teleop_deadman"
+    """No teleop command for ``deadman_s``."""
+    LINK_LOST = "station_link_lost"
+    """The last station's liveliness token disappeared during a mission."""
+    LOCALIZATION = "localization_budget_exceeded"
+    """The estimator flags its budget, or the position 1-σ is above ``localization_budget_m``,
+    during a mission; clears by itself when the fix returns."""
+    STABILITY = "stability_margin_at_floor"
+    """The gait held the body at the stability floor for ``stall_timeout_s``."""
+    NO_FOOTHOLD = "no_valid_foothold"
+    """A touchdown failed and the gait found no valid foothold."""
+    ESTOP_STATION = "estop_station"
+    """E-stop requested by a station."""
+    ESTOP_LOCAL = "estop_local"
+    """E-stop from the robot's local signal (SIGUSR1 or the e-stop file)."""
+    MISSION_DONE = "mission_done"
+    MISSION_ABORTED = "mission_aborted"
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """Safety parameters.
+
+    - ``deadman_s`` [s] (0.1–5, default 0.5): longest gap between teleop commands.
+    - ``localization_budget_m`` [m] (> 0, default 0.10): outer cap on the position 1-σ
+      (sqrt(max eigenvalue of the x-y covariance)) during a mission, on top of the
+      estimator's own budget flag (SPEC §1, 2σ ≤ 0.02 m for the EKF).
+    - ``stall_timeout_s`` [s] (0.5–600, default 20): the free gait stops the body at the
+      stability floor as part of normal walking (thesis 3.8) — only a stop that lasts longer
+      than this is a safety stop.
+    - ``link_policy``: "pause" (default) or "continue" when the station link is lost.
+    """
+
+    deadman_s: float = 0.5
+    localization_budget_m: float = 0.10
+    stall_timeout_s: float = 20.0
+    link_policy: str = "pause"
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first parameter out of bounds."""
+        if not 0.1 <= self.deadman_s <= 5.0:
+            raise ValueError(f"deadman_s must be in [0.1, 5] s, got {self.deadman_s}")
+        if not 0.0 < self.localization_budget_m <= 100.0:
+            raise ValueError(
+                f"localization_budget_m must be in (0, 100] m, got {self.localization_budget_m}"
+            )
+        if not 0.5 <= self.stall_timeout_s <= 600.0:
+            raise ValueError(f"stall_timeout_s must be in [0.5, 600] s, got {self.stall_timeout_s}")
+        if self.link_policy not in ("pause", "continue"):
+            raise ValueError(f"link_policy must be pause or continue, got {self.link_policy!r}")
+
+
+@dataclass(frozen=True)
+class SafetyStatus:
+    """The machine's state: ``state``, ``reason``, ``since`` [s] and ``tick`` of entry,
+    ``detail`` free text."""
+
+    state: SafetyState = SafetyState.IDLE
+    reason: Reason = Reason.NONE
+    since: float = 0.0
+    tick: int = 0
+    detail: str = ""
+
+
+class Rejected(Exception):
+    """A valid request that the current state refuses (reply code ``rejected``)."""
+
+
+class SafetyMachine:
+    """The safety state machine. Methods return the new ``SafetyStatus`` (``status`` too) and
+    raise ``Rejected`` for a request not allowed in the current state (state unchanged)."""
+
+    def __init__(self, params: SafetyParams | None = None) -> None:
+        self.params = params or SafetyParams()
+        self.params.validate()
+        self.status = SafetyStatus()
+        self.mission_loaded = False
+        self.last_teleop: float | None = None
+        self._stall_since: float | None = None
+        self._changes: list[SafetyStatus] = []
+
+    # -- helpers ----------------------------------------------------------------------------
+
+    def _go(self, state: SafetyState, reason: Reason, now: float, tick: int,
+            detail: str = "") -> SafetyStatus:
+        if (state, reason) != (self.status.state, self.status.reason):
+            self.status = SafetyStatus(state, reason, now, tick, detail)
+            self._changes.append(self.status)
+        return self.status
+
+    def take_changes(self) -> list[SafetyStatus]:
+        """The statuses entered since the last call (for events), oldest first."""
+        out, self._changes = self._changes, []
+        return out
+
+    @property
+    def moving_source(self) -> str | None:
+        """"teleop", "mission" or None: who may command motion now."""
+        return {SafetyState.TELEOP: "teleop", SafetyState.MISSION: "mission"}.get(
+            self.status.state
+        )
+
+    def set_params(self, params: SafetyParams) -> None:
+        """Replace the parameters (validated first; ``ValueError`` leaves them unchanged)."""
+        params.validate()
+        self.params = params
+
+    def set_link_policy(self, policy: str) -> None:
+        """Set the link-loss policy ("pause" or "continue")."""
+        self.set_params(replace(self.params, link_policy=policy))
+
+    # -- operator requests ------------------------------------------------------------------
+
+    def load_mission(self, now: float, tick: int) -> SafetyStatus:
+        """A mission was loaded; refused while one runs or the robot is estopped."""
+        if self.status.state in (SafetyState.MISSION, SafetyState.PAUSED):
+            raise Rejected(f"a mission is {self.status.state.value}: abort it first")
+        if self.status.state is SafetyState.ESTOPPED:
+            raise Rejected("e-stop engaged: reset it first")
+        self.mission_loaded = True
+        return self.status
+
+    def start(self, now: float, tick: int) -> SafetyStatus:
+        """``mission.start``: from idle or stopped with a loaded mission."""
+        if not self.mission_loaded:
+            raise Rejected("no mission loaded: call mission.load first")
+        if self.status.state in (SafetyState.IDLE, SafetyState.STOPPED, SafetyState.TELEOP):
+            self._stall_since = None
+            return self._go(SafetyState.MISSION, Reason.NONE, now, tick)
+        raise Rejected(f"cannot start a mission while {self.status.state.value}")
+
+    def pause(self, now: float, tick: int) -> SafetyStatus:
+        """``mission.pause``: from mission (a paused mission stays paused)."""
+        if self.status.state is SafetyState.MISSION:
+            return self._go(SafetyState.PAUSED, Reason.OPERATOR, now, tick)
+        if self.status.state is SafetyState.PAUSED:
+            return self.status
+        raise Rejected(f"no mission running (state {self.status.state.value})")
+
+    def resume(self, now: float, tick: int) -> SafetyStatus:
+        """``mission.resume``: from paused, or from stopped when a mission is loaded."""
+        if not self.mission_loaded:
+            raise Rejected("no mission loaded")
+        if self.status.state in (SafetyState.PAUSED, SafetyState.STOPPED):
+            self._stall_since = None
+            return self._go(SafetyState.MISSION, Reason.NONE, now, tick)
+        if self.status.state is SafetyState.MISSION:
+            return self.status
+        raise Rejected(f"cannot resume while {self.status.state.value}")
+
+    def abort(self, now: float, tick: int) -> SafetyStatus:
+        """``mission.abort``: drop the mission; the robot goes idle (unless estopped)."""
+        if not self.mission_loaded:
+            raise Rejected("no mission loaded")
+        self.mission_loaded = False
+        if self.status.state is SafetyState.ESTOPPED:
+            return self.status
+        return self._go(SafetyState.IDLE, Reason.MISSION_ABORTED, now, tick)
+
+    def mission_done(self, now: float, tick: int) -> SafetyStatus:
+        """The tracker reached the end of the path."""
+        self.mission_loaded = False
+        if self.status.state is SafetyState.MISSION:
+            return self._go(SafetyState.IDLE, Reason.MISSION_DONE, now, tick)
+        return self.status
+
+    def estop(self, now: float, tick: int, *, local: bool = False) -> SafetyStatus:
+        """E-stop from a station or the local signal: always accepted, latched."""
+        if self.status.state is SafetyState.ESTOPPED:
+            return self.status
+        reason = Reason.ESTOP_LOCAL if local else Reason.ESTOP_STATION
+        return self._go(SafetyState.ESTOPPED, reason, now, tick)
+
+    def reset_estop(self, now: float, tick: int) -> SafetyStatus:
+        """Leave the e-stop: to paused if a mission is loaded (resume explicitly), else idle."""
+        if self.status.state is not SafetyState.ESTOPPED:
+            raise Rejected("e-stop is not engaged")
+        if self.mission_loaded:
+            return self._go(SafetyState.PAUSED, Reason.OPERATOR, now, tick, "after e-stop reset")
+        return self._go(SafetyState.IDLE, Reason.NONE, now, tick)
+
+    def teleop(self, now: float, tick: int) -> SafetyStatus:
+        """A teleop command arrived. Takes control from idle, stopped and paused (the mission
+        stays loaded and can be resumed); ignored while a mission runs or estopped."""
+        if self.status.state in (SafetyState.MISSION, SafetyState.ESTOPPED):
+            raise Rejected(f"teleop ignored while {self.status.state.value}")
+        self.last_teleop = now
+        return self._go(SafetyState.TELEOP, Reason.NONE, now, tick)
+
+    # -- per-tick checks --------------------------------------------------------------------
+
+    def tick(self, now: float, tick: int, *, position_sigma_m: float | None = None,
+             budget_exceeded: bool = False, stability_stop: bool = False,
+             no_foothold: bool = False, stations: int | None = None,
+             stations_before: int | None = None) -> SafetyStatus:
+        """Apply the automatic stops for this control tick.
+
+        - ``position_sigma_m`` [m] the localization's position 1-σ (None: unknown);
+          ``budget_exceeded`` the estimator's own budget flag (SPEC §1: 2σ > 0.02 m). Either
+          stops a mission; it resumes by itself once both are back within budget (SPEC §3:
+          "stop until the fix returns").
+        - ``stability_stop`` the gait gated the speed at the stability floor this tick.
+        - ``no_foothold`` a touchdown failed with no valid foothold this tick.
+        - ``stations`` / ``stations_before`` alive stations now / at the previous tick.
+        """
+        st = self.status.state
+        loc_exceeded = budget_exceeded or (
+            position_sigma_m is not None and position_sigma_m > self.params.localization_budget_m)
+        if (st is SafetyState.STOPPED and self.status.reason is Reason.LOCALIZATION
+                and not loc_exceeded and self.mission_loaded):
+            return self._go(SafetyState.MISSION, Reason.NONE, now, tick,
+                            "localization back within budget")
+        if st is SafetyState.TELEOP and self.last_teleop is not None:
+            if now - self.last_teleop > self.params.deadman_s:
+                return self._go(SafetyState.STOPPED, Reason.DEADMAN, now, tick,
+                                f"no teleop command for {now - self.last_teleop:.2f} s")
+        if st not in (SafetyState.TELEOP, SafetyState.MISSION):
+            self._stall_since = None
+            return self.status
+        if no_foothold:
+            return self._go(SafetyState.STOPPED, Reason.NO_FOOTHOLD, now, tick)
+        if stability_stop:
+            if self._stall_since is None:
+                self._stall_since = now
+            elif now - self._stall_since >= self.params.stall_timeout_s:
+                self._stall_since = None
+                return self._go(SafetyState.STOPPED, Reason.STABILITY, now, tick,
+                                f"held at the stability floor for {self.params.stall_timeout_s} s")
+        else:
+            self._stall_since = None
+        if st is SafetyState.MISSION:
+            if loc_exceeded:
+                sigma = "?" if position_sigma_m is None else f"{position_sigma_m:.3f}"
+                return self._go(SafetyState.STOPPED, Reason.LOCALIZATION, now, tick,
+                                f"position sigma {sigma} m over budget (cap "
+                                f"{self.params.localization_budget_m:.3f} m)")
+            if (stations == 0 and (stations_before or 0) > 0
+                    and self.params.link_policy == "pause"):
+                return self._go(SafetyState.PAUSED, Reason.LINK_LOST, now, tick)
+        return self.status

@@ -1,0 +1,477 @@
+"""The scanning arm: its kinematics, the detector sweep ahead of the body, and the swept ground.
+
+SPEC §1 / thesis B.4 and Table B.1: a 5-DOF manipulator at the front of the body — joint 1
+yaw about a vertical axis (link 0.060 m), joints 2 and 3 pitch in the vertical plane (the two
+main links, 0.341 m each, reach 0.682 m), joints 4 and 5 wrist pitch and roll (±45°, link
+0.200 m) that keep the radially symmetric sensor head level at its working height. SPEC §5:
+"the manipulator must sweep every future foothold before the foot lands on it".
+
+The sweep is a raster of lateral passes (across the body, along its y axis) held fixed in the
+world while the body walks on: each pass runs along a world line, the next line is laid one
+pass spacing ahead of the previous one (or at the front of the reach when the body stands), so
+passes are parallel with a constant spacing whatever the body speed, and a standing robot
+builds up a lead. Everything in this module is pure except ``ArmSweep``, whose state is the
+current pass line.
+
+Frames: body frame (x forward, y left, z up, origin at the body centre on the hip plane);
+world frame local east/north metres. Angles [rad].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from shapely.geometry import LineString, Point
+
+from robot_server.alarms import AlarmMerger, AlarmParams, MergeResult
+from robot_server.gait.types import GaitCommand, GaitMode
+from robot_server.model import SILO6
+from robot_server.port import BodyPose
+
+
+@dataclass(frozen=True)
+class ArmGeometry:
+    """Scanning manipulator geometry (thesis Table B.1). Lengths [m], body frame, angles [rad].
+
+    - ``base_body`` joint-1 axis foot point: the front face of the body on the hip plane.
+    - ``base_link_m`` 0.060 (joint 1 → shoulder, vertical); ``upper_arm_m``, ``forearm_m``
+      0.341 each (reach 0.682 m); ``wrist_link_m`` 0.200 (wrist → head centre, hanging).
+    - ``yaw_limits`` joint 1; ``wrist_limit`` ±45° on wrist pitch/roll (thesis B.4).
+    - ``head_radius_m`` half the head's outer size; ``body_clearance_m`` kept between the
+      head and the body's front face.
+    """
+
+    base_body: tuple[float, float, float] = (0.44, 0.0, 0.0)
+    base_link_m: float = 0.060
+    upper_arm_m: float = 0.341
+    forearm_m: float = 0.341
+    wrist_link_m: float = 0.200
+    yaw_limits: tuple[float, float] = (-1.75, 1.75)
+    wrist_limit: float = np.pi / 4
+    head_radius_m: float = 0.10
+    body_clearance_m: float = 0.02
+
+    @property
+    def reach(self) -> float:
+        """Shoulder-to-wrist reach [m]: 0.341 + 0.341 = 0.682 (SPEC §1)."""
+        return self.upper_arm_m + self.forearm_m
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first parameter out of bounds."""
+        for name in ("base_link_m", "upper_arm_m", "forearm_m", "wrist_link_m",
+                     "head_radius_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0 m, got {getattr(self, name)}")
+        if not self.yaw_limits[0] < 0 < self.yaw_limits[1]:
+            raise ValueError(f"yaw_limits must bracket 0, got {self.yaw_limits}")
+        if not 0 < self.wrist_limit <= np.pi / 2:
+            raise ValueError(f"wrist_limit must be in (0, π/2] rad, got {self.wrist_limit}")
+
+    def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
+        """Head centre (..., 3) [m, body frame] from joint angles ``q`` (..., 5) [rad].
+
+        q1 yaw of the arm plane (0 = straight ahead, CCW); q2 upper-arm elevation above the
+        horizontal; q3 elbow relative to the upper arm (negative = folds down); q4 wrist pitch
+        relative to the forearm; q5 wrist roll (does not move the head centre).
+        """
+        q = np.asarray(q, dtype=float)
+        a2 = q[..., 1]
+        a3 = a2 + q[..., 2]
+        a4 = a3 + q[..., 3]
+        r = self.upper_arm_m * np.cos(a2) + self.forearm_m * np.cos(a3) \
+            + self.wrist_link_m * np.cos(a4)
+        z = self.base_link_m + self.upper_arm_m * np.sin(a2) + self.forearm_m * np.sin(a3) \
+            + self.wrist_link_m * np.sin(a4)
+        bx, by, bz = self.base_body
+        return np.stack([bx + r * np.cos(q[..., 0]), by + r * np.sin(q[..., 0]), bz + z],
+                        axis=-1)
+
+    def inverse_kinematics(
+        self, head_body: np.ndarray, roll: float = 0.0, pitch: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles (..., 5) [rad] that put the level head at ``head_body`` (..., 3).
+
+        Elbow-up solution; the wrist pitch makes the wrist link hang vertically in the world
+        when the body is pitched by ``pitch`` and the roll joint cancels ``roll`` [rad]
+        (both within ±``wrist_limit``). Returns ``(q, reachable)``; unreachable targets get
+        the nearest stretched configuration, so angles are always finite.
+        """
+        h = np.asarray(head_body, dtype=float)
+        bx, by, bz = self.base_body
+        wrist_z = h[..., 2] + self.wrist_link_m
+        dx, dy = h[..., 0] - bx, h[..., 1] - by
+        q1 = np.arctan2(dy, dx)
+        dr = np.hypot(dx, dy)
+        dz = wrist_z - (bz + self.base_link_m)
+        d2 = dr * dr + dz * dz
+        l1, l2 = self.upper_arm_m, self.forearm_m
+        c3 = (d2 - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+        q3 = -np.arccos(np.clip(c3, -1.0, 1.0))
+        q2 = np.arctan2(dz, dr) - np.arctan2(l2 * np.sin(q3), l1 + l2 * np.cos(q3))
+        q4 = -np.pi / 2 - q2 - q3 + pitch
+        q5 = np.full_like(q1, -roll)
+        q = np.stack([q1, q2, q3, q4, q5], axis=-1)
+        ok = (np.abs(c3) <= 1.0) & (q1 >= self.yaw_limits[0]) & (q1 <= self.yaw_limits[1])
+        ok &= (abs(roll) <= self.wrist_limit) & (abs(pitch) <= self.wrist_limit)
+        ok &= h[..., 0] >= bx + self.head_radius_m + self.body_clearance_m
+        return q, ok
+
+    def lateral_reach(self, x_body: float, z_body: float) -> float:
+        """Largest |y| [m] the head can reach on the body-frame line x = ``x_body`` at height
+        ``z_body`` (0 when the line is out of reach)."""
+        bx, by, bz = self.base_body
+        dz = z_body + self.wrist_link_m - (bz + self.base_link_m)
+        r2 = self.reach**2 - dz * dz - (x_body - bx) ** 2
+        return float(np.sqrt(r2)) if r2 > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class SweepParams:
+    """The detector sweep (all [m], [m/s], [Hz], body frame where a position).
+
+    - ``footprint_radius_m`` radius of ground a pass sweeps on either side of the head track
+      (the detector's rated footprint, see ``sim.detector.detectable``).
+    - ``overlap`` in [0, 0.9]: fraction of the footprint diameter consecutive passes share;
+      pass spacing g = 2 r (1 − overlap).
+    - ``half_width_m`` lateral half extent of a pass (middle feet land up to |y| = 0.585).
+    - ``line_x_min_m``/``line_x_max_m`` body-frame x band the pass line must lie in.
+    - ``head_speed_mps`` speed of the head along a pass; ``sample_rate_hz`` detector samples.
+    - ``head_height_m`` working height of the head above the ground; ``standing_height_m``
+      hip plane above the ground (SILO6 H_m, eq. 3.18).
+    - ``min_lead_m`` swept ground wanted ahead of the farthest front touchdown.
+    """
+
+    footprint_radius_m: float = 0.075
+    overlap: float = 0.2
+    half_width_m: float = 0.58
+    line_x_min_m: float = 0.60
+    line_x_max_m: float = 0.74
+    head_speed_mps: float = 0.5
+    sample_rate_hz: float = 50.0
+    head_height_m: float = 0.05
+    standing_height_m: float = 0.30
+    min_lead_m: float = 0.0
+
+    @property
+    def pass_spacing_m(self) -> float:
+        """g = 2 r (1 − overlap) [m]."""
+        return 2.0 * self.footprint_radius_m * (1.0 - self.overlap)
+
+    @property
+    def head_z_body(self) -> float:
+        """Head centre height in the body frame on level ground [m]."""
+        return self.head_height_m - self.standing_height_m
+
+    def pass_time_s(self) -> float:
+        """Duration of one lateral pass [s] at the full width."""
+        return 2.0 * self.half_width_m / self.head_speed_mps
+
+    def validate(self, arm: ArmGeometry | None = None) -> None:
+        """Raise ValueError naming the first bad parameter; with ``arm``, also check that
+        both ends of every pass line in the band are within reach."""
+        for name in ("footprint_radius_m", "half_width_m", "head_speed_mps",
+                     "sample_rate_hz", "head_height_m", "standing_height_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 <= self.overlap <= 0.9:
+            raise ValueError(f"overlap must be in [0, 0.9], got {self.overlap}")
+        if not self.line_x_min_m < self.line_x_max_m:
+            raise ValueError(f"line_x_min_m must be < line_x_max_m, got "
+                             f"{self.line_x_min_m} >= {self.line_x_max_m}")
+        if self.min_lead_m < 0:
+            raise ValueError(f"min_lead_m must be >= 0 m, got {self.min_lead_m}")
+        if arm is not None:
+            for x in (self.line_x_min_m, self.line_x_max_m):
+                pts = np.array([[x, self.half_width_m, self.head_z_body],
+                                [x, -self.half_width_m, self.head_z_body]])
+                _, ok = arm.inverse_kinematics(pts)
+                if not np.all(ok):
+                    raise ValueError(
+                        f"half_width_m {self.half_width_m} at line x {x} m is out of the "
+                        f"arm's reach ({arm.reach} m)"
+                    )
+
+
+def footprint_extent(robot: SILO6) -> tuple[float, float, float]:
+    """(x_front, x_rear, y_max) [m, body frame]: the farthest forward, rearmost and widest
+    points a foot can touch, from the work volumes grown by the foot radius."""
+    xs = [wv.x_range for wv in robot.work_volumes]
+    ys = [max(abs(wv.y_range[0]), abs(wv.y_range[1])) for wv in robot.work_volumes]
+    r = robot.foot_radius
+    return (max(x[1] for x in xs) + r, min(x[0] for x in xs) - r, max(ys) + r)
+
+
+def start_footprint(pose: BodyPose, robot: SILO6, margin_m: float = 0.0) -> np.ndarray:
+    """(4, 2) [m, world frame, CCW] rectangle under the robot at start: every point a foot can
+    touch without walking (the work volumes grown by the foot radius and ``margin_m``). The
+    operator places the robot on cleared ground, so this counts as swept."""
+    xf, xr, ym = footprint_extent(robot)
+    xf, xr, ym = xf + margin_m, xr - margin_m, ym + margin_m
+    corners = np.array([[xr, -ym, 0.0], [xf, -ym, 0.0], [xf, ym, 0.0], [xr, ym, 0.0]])
+    return pose.to_world(corners)[:, :2]
+
+
+@dataclass(frozen=True)
+class SweepTick:
+    """Where the head was during one control tick.
+
+    ``t`` (K,) [s] sample times; ``head_body`` (K, 3) [m] head centre in the body frame (what
+    the arm was commanded to; the simulator places the head from these and the true pose);
+    ``head_world`` (K, 2) [m] the same points in the world frame through the *estimated* pose
+    (what alarms and the swept map are built from); ``q`` (K, 5) [rad] arm joint targets;
+    ``pass_id`` (K,) index of the raster pass each sample belongs to.
+    """
+
+    t: np.ndarray
+    head_body: np.ndarray
+    head_world: np.ndarray
+    q: np.ndarray
+    pass_id: np.ndarray
+
+
+class ArmSweep:
+    """The raster of lateral passes; one ``step`` per control tick.
+
+    State: the current pass line (world point at its centre, world unit vector along it) and
+    the head's signed distance along it. The line is fixed in the world during a pass; a new
+    line is laid ``pass_spacing_m`` ahead of the previous one, clamped into the reachable
+    band ``[line_x_min_m, line_x_max_m]`` of the body frame.
+    """
+
+    def __init__(self, params: SweepParams | None = None, arm: ArmGeometry | None = None):
+        self.params = params or SweepParams()
+        self.arm = arm or ArmGeometry()
+        self.arm.validate()
+        self.params.validate(self.arm)
+        self._centre: np.ndarray | None = None
+        self._prev_centre: np.ndarray | None = None
+        self._along = np.zeros(2)
+        self._s = 0.0
+        self._dir = 1.0
+        self._half = self.params.half_width_m
+        self._t_last: float | None = None
+        self._pass = -1
+
+    def _line_x_body(self, pose: BodyPose, centre: np.ndarray | None = None) -> float:
+        centre = self._centre if centre is None else centre
+        assert centre is not None
+        c, s = np.cos(pose.yaw), np.sin(pose.yaw)
+        d = centre - np.array([pose.x, pose.y])
+        return float(c * d[0] + s * d[1])
+
+    def _new_pass(self, pose: BodyPose) -> None:
+        p = self.params
+        if self._centre is None:
+            x_line = p.line_x_max_m
+        else:
+            x_line = self._line_x_body(pose) + p.pass_spacing_m
+        x_line = float(np.clip(x_line, p.line_x_min_m, p.line_x_max_m))
+        c, s = np.cos(pose.yaw), np.sin(pose.yaw)
+        self._prev_centre = self._centre
+        self._centre = np.array([pose.x + c * x_line, pose.y + s * x_line])
+        self._along = np.array([-s, c])
+        self._half = min(p.half_width_m, self.arm.lateral_reach(x_line, p.head_z_body) - 0.01)
+        self._dir = -self._dir if self._t_last is not None else 1.0
+        self._pass += 1
+        self._s = -self._dir * self._half
+
+    def lead_m(self, pose: BodyPose, robot: SILO6) -> float:
+        """Swept lead [m]: how far the front edge of the last *completed* pass lies ahead of
+        the farthest forward touchdown (body x of that line + footprint radius − the front of
+        the work volumes grown by the foot radius). Negative: the feet could outrun the sweep.
+        Before the first pass is complete only the start footprint is swept: lead 0."""
+        if self._prev_centre is None:
+            return 0.0
+        return self._line_x_body(pose, self._prev_centre) + self.params.footprint_radius_m \
+            - footprint_extent(robot)[0]
+
+    def step(self, t: float, dt: float, pose: BodyPose) -> SweepTick:
+        """Head samples over the tick ``[t, t + dt)`` with the body at ``pose`` (estimated).
+
+        Passes switch when the head reaches the end of the line or the line leaves the
+        reachable band (the body walked past it)."""
+        p = self.params
+        n = max(1, int(round(dt * p.sample_rate_hz)))
+        ts = t + np.arange(n) * (dt / n)
+        if self._centre is None:
+            self._new_pass(pose)
+        c, s = np.cos(pose.yaw), np.sin(pose.yaw)
+        world = np.empty((n, 2))
+        pid = np.empty(n, dtype=int)
+        ds = p.head_speed_mps * dt / n
+        for i in range(n):
+            x_line = self._line_x_body(pose)
+            if abs(self._s) > self._half + 1e-9 or x_line < p.line_x_min_m - 1e-9:
+                self._new_pass(pose)
+            world[i] = self._centre + self._s * self._along
+            pid[i] = self._pass
+            self._s += self._dir * ds
+        self._t_last = t
+        d = world - np.array([pose.x, pose.y])
+        body = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1],
+                                np.full(n, p.head_z_body)])
+        q, _ = self.arm.inverse_kinematics(body, pose.roll, pose.pitch)
+        return SweepTick(ts, body, world, q, pid)
+
+
+def head_world_covariance(
+    pose_cov: np.ndarray, yaw: float, head_body_xy: np.ndarray, arm_sigma_m: float = 0.0
+) -> np.ndarray:
+    """(2, 2) [m²] covariance of the head's world position.
+
+    Head p_w = p + R(ψ) h with the pose (x, y, ψ) ~ N(·, Σ) (3×3 EKF covariance, SPEC §3) and
+    h the head in the body frame (arm forward kinematics, std ``arm_sigma_m`` per axis):
+        J = ∂p_w/∂(x, y, ψ) = [[1, 0, −sinψ hx − cosψ hy], [0, 1, cosψ hx − sinψ hy]]
+        Σ_w = J Σ Jᵀ + R (σ_arm² I) Rᵀ
+    """
+    hx, hy = float(head_body_xy[0]), float(head_body_xy[1])
+    c, s = np.cos(yaw), np.sin(yaw)
+    J = np.array([[1.0, 0.0, -s * hx - c * hy], [0.0, 1.0, c * hx - s * hy]])
+    return J @ np.asarray(pose_cov, dtype=float) @ J.T + arm_sigma_m**2 * np.eye(2)
+
+
+@dataclass(frozen=True)
+class SweepLead:
+    """Whether the sweep keeps ahead of the feet: ``ok``; ``speed_factor`` in [0, 1] to apply
+    to both the body speed and the yaw rate; ``reason`` empty when nothing limits."""
+
+    ok: bool
+    speed_factor: float
+    reason: str
+
+
+def sweep_lead(
+    command: GaitCommand,
+    lead_m: float,
+    params: SweepParams,
+    robot: SILO6,
+) -> SweepLead:
+    """Speed gating that keeps the detector sweep ahead of the feet (SPEC §5).
+
+    - The sweep lays a pass of spacing g every pass time T, so ground ahead is swept at the
+      rate g / T [m/s]; the body must not advance faster, counting the fastest point of the
+      pass line when turning: |V cos α| + |ω| ρ_line ≤ g / T, ρ_line the distance from the
+      body centre to the end of a pass line. The factor scales V and ω together.
+    - Walking away from the swept side (V cos α < 0, backwards or sideways beyond the
+      sector) cannot be swept ahead: stop.
+    - Crabbing drifts footholds sideways by (x_line − x_foot) tan α before they land; beyond
+      the sweep's half width the outer footholds leave swept ground: stop.
+    - ``lead_m`` (from ``ArmSweep.lead_m``) below ``min_lead_m``: stop until the arm has
+      rebuilt the lead (the arm keeps sweeping while the body stands).
+    """
+    v, alpha, w = command.speed, command.crab_angle, command.yaw_rate
+    if command.mode is GaitMode.SPIN:
+        v = 0.0
+    if v <= 1e-9 and abs(w) <= 1e-9:
+        return SweepLead(True, 1.0, "")
+    if lead_m < params.min_lead_m - 1e-9:
+        return SweepLead(False, 0.0, f"sweep lead {lead_m:.3f} m below "
+                                     f"{params.min_lead_m:.3f} m: waiting for the arm")
+    v_fwd = v * np.cos(alpha)
+    if v > 1e-9 and v_fwd < -1e-9:
+        return SweepLead(False, 0.0, f"crab angle {np.degrees(alpha):.1f}° walks away from "
+                                     "the swept ground ahead")
+    x_front, x_rear, y_max = footprint_extent(robot)
+    y_swept = params.half_width_m + params.footprint_radius_m
+    x_line = 0.5 * (params.line_x_min_m + params.line_x_max_m)
+    if v > 1e-9:
+        # The nominal footholds (work-volume centres) must stay inside the swept strip.
+        t_alpha = abs(np.tan(alpha)) if v_fwd > 1e-9 else np.inf
+        for wv in robot.work_volumes:
+            cx, cy = wv.center_xy
+            if abs(cy) + (x_line - cx) * t_alpha > y_swept:
+                return SweepLead(False, 0.0, f"crab angle {np.degrees(alpha):.1f}° drifts "
+                                             "footholds out of the swept strip")
+    rate = params.pass_spacing_m / params.pass_time_s()
+    rho_line = float(np.hypot(params.line_x_max_m, params.half_width_m))
+    demand = abs(v_fwd) + abs(w) * rho_line
+    if demand <= rate:
+        return SweepLead(True, 1.0, "")
+    factor = rate / demand
+    return SweepLead(True, float(factor),
+                     f"sweep rate {rate:.4f} m/s limits the body to {100 * factor:.0f} %")
+
+
+class SweptGround(Protocol):
+    """What the scanning unit needs of the gait's terrain map (``gait.terrain.TerrainMap``,
+    built with ``require_swept=True`` so unswept ground is forbidden to the feet)."""
+
+    def add_forbidden(self, x: float, y: float, radius: float,
+                      safety_radius: float | None = None) -> None:
+        ...
+
+    def mark_swept_polygon(self, coords: np.ndarray) -> None:
+        ...
+
+
+class ScanningUnit:
+    """The robot side of detection, once per control tick, in two halves around the sensor:
+
+        tick = unit.sweep(t, dt, pose_est)              # head samples (arm targets)
+        signals = <detector readings at tick.head_body> # hardware, or sim.detector
+        result = unit.process(tick, signals, pose_cov, fix_quality, hdop)
+
+    ``process`` marks the swept ground and adds the forbidden zones in ``terrain`` (if given)
+    *before* returning, so the gait's next foothold search already respects them; the caller
+    writes ``result.alarms`` to the outbox and publishes them.
+    """
+
+    def __init__(self, robot_id: str, mission_id: str | None = None, *,
+                 sweep: SweepParams | None = None, arm: ArmGeometry | None = None,
+                 alarm: AlarmParams | None = None, terrain: SweptGround | None = None,
+                 next_seq: int = 1) -> None:
+        self.arm_sweep = ArmSweep(sweep, arm)
+        self.merger = AlarmMerger(robot_id, mission_id, alarm, next_seq)
+        self.terrain = terrain
+        self._pose = BodyPose(0.0, 0.0)
+        self._last: tuple[int, np.ndarray] | None = None  # (pass id, world xy) of last sample
+
+    def mark_start(self, pose: BodyPose, robot: SILO6) -> np.ndarray:
+        """Mark the start footprint (``start_footprint``) as swept; returns its polygon."""
+        poly = start_footprint(pose, robot)
+        if self.terrain is not None:
+            self.terrain.mark_swept_polygon(poly)
+        return poly
+
+    def sweep(self, t: float, dt: float, pose: BodyPose) -> SweepTick:
+        """The head samples of this tick (``ArmSweep.step``)."""
+        self._pose = pose
+        return self.arm_sweep.step(t, dt, pose)
+
+    def process(self, tick: SweepTick, signals: np.ndarray, pose_cov: np.ndarray,
+                fix_quality: int = 0, hdop: float | None = None) -> MergeResult:
+        """Swept ground, alarms and forbidden zones from this tick's readings.
+
+        ``signals`` (K,) detector readings at ``tick``'s samples; ``pose_cov`` (3, 3) EKF
+        covariance of (x, y, yaw) [m², rad²]."""
+        mid = tick.head_body[len(tick.head_body) // 2, :2]
+        cov = head_world_covariance(pose_cov, self._pose.yaw, mid,
+                                    self.merger.params.arm_sigma_m)
+        result = self.merger.feed(tick.t, tick.head_world, signals, cov, fix_quality, hdop)
+        polys = self.swept_polygons(tick)
+        if self.terrain is not None:
+            # Zones first: a foothold search between the two calls must not see the new
+            # swept ground without the object found in it.
+            for z in result.zones:
+                self.terrain.add_forbidden(z.x, z.y, z.radius_m, z.safety_radius_m)
+            for poly in polys:
+                self.terrain.mark_swept_polygon(poly)
+        return result
+
+    def swept_polygons(self, tick: SweepTick) -> list[np.ndarray]:
+        """Polygons (M, 2) [m, world] of the ground this tick's samples swept: per pass, the
+        head track (joined to the previous tick's last sample of the same pass) grown by the
+        footprint radius. Pass changes are not swept (the head jumps between lines)."""
+        r = self.arm_sweep.params.footprint_radius_m
+        out: list[np.ndarray] = []
+        for pid in np.unique(tick.pass_id):
+            pts = tick.head_world[tick.pass_id == pid]
+            if self._last is not None and self._last[0] == pid:
+                pts = np.vstack([self._last[1][None, :], pts])
+            geom = LineString(pts).buffer(r, quad_segs=8) if len(pts) > 1 \
+                else Point(pts[0]).buffer(r, quad_segs=8)
+            out.append(np.asarray(geom.exterior.coords))
+        self._last = (int(tick.pass_id[-1]), tick.head_world[-1].copy())
+        return out

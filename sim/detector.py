@@ -1,0 +1,164 @@
+"""The metal detector on the scanning arm: what the sensor head reads over the minefield.
+
+Model (our own; the thesis uses a commercial Schiebel AN-19/2 and gives no response curve,
+SPEC §1 and thesis B.3.1). A small metal object acts as a dipole excited by the search coil;
+the induced signal falls with the sixth power of distance far from the coil and is finite
+under it:
+
+    s = k_s · m / (1 + (d_z² + ρ²) / R_c²)³            (detector model, eq. D-1 of docs/alarms.md)
+
+with m the metal mass [g], d_z = head height above ground + object depth [m], ρ the
+horizontal distance head centre → object [m], R_c the coil radius [m] and k_s [signal units/g].
+Signals of all objects add; every sample gets Gaussian noise σ_n (ground mineralization,
+electronics). The detector reports an alarm-level reading when s + noise ≥ τ. Clutter
+(shrapnel, cartridges) is metal too: it produces the false alarms a deminer team must check.
+
+The probability that one sample reads above threshold is P = Φ((s − τ)/σ_n). An object is
+*detectable* when a head passing at working height within the swept footprint radius of it
+reads at least τ + 3σ_n (P ≥ 0.9987 per sample): this is the "detection threshold" of the
+acceptance test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ndtr
+
+from sim.minefield import Minefield
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Detector and head-height servo parameters.
+
+    - ``gain_per_g`` k_s [signal units / g] > 0; ``coil_radius_m`` R_c [m] in (0, 0.5].
+    - ``threshold`` τ [signal units] > 0: alarm level. ``noise_sigma`` σ_n [signal units] >= 0.
+    - ``head_height_m`` working height of the head above the ground [m] in [0.01, 0.3]
+      (kept by the head's IR distance sensors, thesis B.3.1); ``head_height_sigma_m`` [m]
+      >= 0 servo error of that height over rough ground; ``head_height_band_m`` (min, max)
+      [m] the band the IR sensor pairs keep the head in (errors are clipped to it).
+    """
+
+    gain_per_g: float = 67.0
+    coil_radius_m: float = 0.08
+    threshold: float = 1.0
+    noise_sigma: float = 0.15
+    head_height_m: float = 0.05
+    head_height_sigma_m: float = 0.01
+    head_height_band_m: tuple[float, float] = (0.03, 0.08)
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first parameter out of bounds."""
+        if not self.gain_per_g > 0:
+            raise ValueError(f"gain_per_g must be > 0, got {self.gain_per_g}")
+        if not 0 < self.coil_radius_m <= 0.5:
+            raise ValueError(f"coil_radius_m must be in (0, 0.5] m, got {self.coil_radius_m}")
+        if not self.threshold > 0:
+            raise ValueError(f"threshold must be > 0, got {self.threshold}")
+        if not self.noise_sigma >= 0:
+            raise ValueError(f"noise_sigma must be >= 0, got {self.noise_sigma}")
+        if not 0.01 <= self.head_height_m <= 0.3:
+            raise ValueError(f"head_height_m must be in [0.01, 0.3] m, got {self.head_height_m}")
+        if not self.head_height_sigma_m >= 0:
+            raise ValueError(
+                f"head_height_sigma_m must be >= 0 m, got {self.head_height_sigma_m}"
+            )
+        lo, hi = self.head_height_band_m
+        if not 0 < lo <= self.head_height_m <= hi:
+            raise ValueError(
+                f"head_height_band_m must bracket head_height_m, got ({lo}, {hi})"
+            )
+
+
+def signal_strength(
+    metal_g: np.ndarray | float,
+    depth_m: np.ndarray | float,
+    head_height_m: np.ndarray | float,
+    lateral_m: np.ndarray | float,
+    params: DetectorParams,
+) -> np.ndarray:
+    """Noise-free signal s [signal units] of objects (eq. D-1); inputs broadcast together.
+
+    metal_g [g], depth_m [m] below ground, head_height_m [m] above ground, lateral_m ρ [m].
+    """
+    dz = np.asarray(head_height_m, dtype=float) + np.asarray(depth_m, dtype=float)
+    rho = np.asarray(lateral_m, dtype=float)
+    q = 1.0 + (dz * dz + rho * rho) / params.coil_radius_m**2
+    return params.gain_per_g * np.asarray(metal_g, dtype=float) / (q * q * q)
+
+
+def detection_probability(
+    metal_g: np.ndarray | float,
+    depth_m: np.ndarray | float,
+    head_height_m: np.ndarray | float,
+    lateral_m: np.ndarray | float,
+    params: DetectorParams,
+) -> np.ndarray:
+    """Probability that one sample reads at or above τ: Φ((s − τ)/σ_n) (broadcasts)."""
+    s = signal_strength(metal_g, depth_m, head_height_m, lateral_m, params)
+    if params.noise_sigma == 0:
+        return (s >= params.threshold).astype(float)
+    return ndtr((s - params.threshold) / params.noise_sigma)
+
+
+def detectable(
+    metal_g: np.ndarray | float,
+    depth_m: np.ndarray | float,
+    footprint_radius_m: float,
+    params: DetectorParams,
+) -> np.ndarray:
+    """True where an object would read ≥ τ + 3σ_n with the head at its working height and
+    ``footprint_radius_m`` [m] to the side: the objects the sweep is rated to find."""
+    h_max = params.head_height_band_m[1]
+    s = signal_strength(metal_g, depth_m, h_max, footprint_radius_m, params)
+    return s >= params.threshold + 3.0 * params.noise_sigma
+
+
+class DetectorSim:
+    """The simulated detector over one minefield; deterministic given ``seed``.
+
+    ``sense(head_xy)`` returns the readings of a batch of head positions. The head height
+    is the working height plus the servo error (clipped to the IR band): the arm keeps it
+    over rough ground, so the height above ground, not the ground shape, enters the model.
+    """
+
+    def __init__(self, minefield: Minefield, params: DetectorParams | None = None,
+                 seed: int = 0) -> None:
+        self.params = params or DetectorParams()
+        self.params.validate()
+        self.minefield = minefield
+        self._rng = np.random.default_rng(seed)
+        self._pos = minefield.positions
+        self._metal = minefield.metal
+        self._depth = minefield.depths
+
+    def sense(self, head_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Readings for head positions ``head_xy`` (K, 2) [m, world frame, true].
+
+        Returns ``(signal (K,), head_height (K,) [m])``. Objects farther than where their
+        signal is below 1e-3 τ are skipped (vectorized over K × N within that range).
+        """
+        p = self.params
+        xy = np.asarray(head_xy, dtype=float).reshape(-1, 2)
+        k = len(xy)
+        lo, hi = p.head_height_band_m
+        h = np.clip(p.head_height_m + self._rng.normal(0.0, p.head_height_sigma_m, k), lo, hi)
+        s = np.zeros(k)
+        if len(self._pos):
+            # Range beyond which an object of the largest mass contributes < 1e-3 τ.
+            m_max = float(self._metal.max())
+            q_cut = (p.gain_per_g * m_max / (1e-3 * p.threshold)) ** (1.0 / 3.0)
+            r_cut = p.coil_radius_m * np.sqrt(max(q_cut - 1.0, 0.0))
+            c = xy.mean(axis=0)
+            span = float(np.max(np.linalg.norm(xy - c, axis=1))) if k else 0.0
+            near = np.linalg.norm(self._pos - c, axis=1) <= r_cut + span
+            if np.any(near):
+                d = xy[:, None, :] - self._pos[near][None, :, :]
+                rho2 = np.einsum("kni,kni->kn", d, d)
+                dz = h[:, None] + self._depth[near][None, :]
+                q = 1.0 + (dz * dz + rho2) / p.coil_radius_m**2
+                s = (p.gain_per_g * self._metal[near][None, :] / (q * q * q)).sum(axis=1)
+        noise = self._rng.normal(0.0, p.noise_sigma, k) if p.noise_sigma > 0 else 0.0
+        return s + noise, h

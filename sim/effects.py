@@ -1,0 +1,151 @@
+"""Named, seeded imperfections a simulator applies to SILO6 (SPEC §3 dr2, thesis 6.2.2).
+
+The parameter classes are plain frozen dataclasses so every backend (kinematic, MuJoCo) can
+apply the same configured effect; the random draws use a generator the backend seeds.
+
+- ``Backlash``: joint play. Each time a tripod is lifted (the gait state changes from
+  "support" or the other tripod's transfer to "tripod k in transfer"), the load moves onto the
+  three remaining legs and their play lets the body slide sideways (along its own y axis) by
+  about ``shift_m`` — mostly through the middle leg of the supporting tripod (legs 3/4, thesis
+  Fig. 6.6). The slide is permanent: the supporting feet slip with it, the encoders see
+  nothing. While that tripod is in transfer the body also carries a roll offset
+  ``roll_sign · slide / kd_m_per_rad`` [rad] (the body leans over the yielding leg), which
+  the inclinometer reads; back in full support the roll offset returns to zero. This is the
+  signal the dr2 "roll method" uses (eq. 6.8: d = K_d (Δroll − θ_threshold)).
+- ``FootSlip``: each touchdown lands a random small horizontal offset away from where the foot
+  was driven (Gaussian, σ = ``sigma_m``, clipped at ``max_m``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from robot_server.model import TRIPODS
+
+GaitState = Literal["support", "tripod1", "tripod2"]
+"""The three states of the thesis's roll method (6.2.2): all six feet down, tripod 1
+({1, 4, 5}) in transfer, tripod 2 ({2, 3, 6}) in transfer."""
+
+
+@dataclass(frozen=True)
+class Backlash:
+    """Sideways body slip at each tripod lift, with the roll kick the inclinometer sees.
+
+    - ``shift_m`` [m] in [0, 0.05]: size of the slide per tripod lift.
+    - ``jitter_m`` [m] >= 0: standard deviation of a random part added to each slide.
+    - ``bias`` in [-1, 1]: mean direction; each slide goes left (+y body) with probability
+      (1 + bias)/2, so ``bias`` = 1 gives a steady drift to the left, 0 a random walk.
+      With ``by_middle_leg`` the direction instead follows the supporting tripod's middle leg
+      (tripod 2 supporting → ML, left, +1; tripod 1 supporting → MR, right, −1) times
+      ``bias``'s sign, a zig-zag of zero mean.
+    - ``kd_m_per_rad`` [m/rad] > 0: K_d of eq. 6.8, relating slide and roll kick
+      (roll = slide / K_d).
+    - ``roll_sign`` ±1: sign of the roll kick for a slide to the left.
+    """
+
+    shift_m: float = 0.003
+    jitter_m: float = 0.0
+    bias: float = 1.0
+    by_middle_leg: bool = False
+    kd_m_per_rad: float = 1.37
+    roll_sign: float = -1.0
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first parameter out of range."""
+        if not 0.0 <= self.shift_m <= 0.05:
+            raise ValueError(f"backlash.shift_m must be in [0, 0.05] m, got {self.shift_m}")
+        if self.jitter_m < 0:
+            raise ValueError(f"backlash.jitter_m must be >= 0, got {self.jitter_m}")
+        if not -1.0 <= self.bias <= 1.0:
+            raise ValueError(f"backlash.bias must be in [-1, 1], got {self.bias}")
+        if self.kd_m_per_rad <= 0:
+            raise ValueError(f"backlash.kd_m_per_rad must be > 0, got {self.kd_m_per_rad}")
+        if self.roll_sign not in (-1.0, 1.0):
+            raise ValueError(f"backlash.roll_sign must be -1 or 1, got {self.roll_sign}")
+
+    def slide(self, new_state: GaitState, rng: np.random.Generator) -> float:
+        """Signed sideways slide [m] (+ = body left) when the gait enters ``new_state``;
+        0 when entering full support."""
+        if new_state == "support":
+            return 0.0
+        if self.by_middle_leg:
+            side = (1.0 if new_state == "tripod1" else -1.0) * (1.0 if self.bias >= 0 else -1.0)
+        else:
+            side = 1.0 if rng.random() < (1.0 + self.bias) / 2 else -1.0
+        d = side * self.shift_m
+        if self.jitter_m > 0:
+            d += rng.normal(0.0, self.jitter_m)
+        return float(d)
+
+    def roll_offset(self, slide_m: float) -> float:
+        """Roll offset [rad] carried while the tripod is in transfer after a slide [m]."""
+        return float(self.roll_sign * slide_m / self.kd_m_per_rad)
+
+
+@dataclass(frozen=True)
+class FootSlip:
+    """Random horizontal slip of a foot at touchdown.
+
+    - ``sigma_m`` [m] >= 0: standard deviation of each horizontal component.
+    - ``max_m`` [m] >= 0: the slip's length is clipped at this.
+    """
+
+    sigma_m: float = 0.002
+    max_m: float = 0.01
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first parameter out of range."""
+        if self.sigma_m < 0:
+            raise ValueError(f"foot_slip.sigma_m must be >= 0, got {self.sigma_m}")
+        if self.max_m < 0:
+            raise ValueError(f"foot_slip.max_m must be >= 0, got {self.max_m}")
+
+    def offset(self, rng: np.random.Generator) -> np.ndarray:
+        """(2,) horizontal slip [m, world] of one touchdown."""
+        d = rng.normal(0.0, self.sigma_m, 2) if self.sigma_m > 0 else np.zeros(2)
+        n = float(np.hypot(*d))
+        if n > self.max_m:
+            d = d * (self.max_m / n)
+        return d
+
+
+Effect = Backlash | FootSlip
+
+
+def gait_state(contact: np.ndarray) -> GaitState:
+    """The roll method's gait state from the contact flags (6,) bool: "support" when all six
+    feet are down, else the tripod with more feet in the air."""
+    up = ~np.asarray(contact, bool)
+    if not up.any():
+        return "support"
+    n1 = int(up[list(TRIPODS[0])].sum())
+    n2 = int(up[list(TRIPODS[1])].sum())
+    return "tripod1" if n1 >= n2 else "tripod2"
+
+
+def effect_from_dict(d: dict) -> Effect:
+    """An effect from a scenario entry ``{"type": "backlash"|"foot_slip", ...fields}``;
+    raises ``ValueError`` naming an unknown type or key."""
+    kinds: dict[str, type] = {"backlash": Backlash, "foot_slip": FootSlip}
+    if not isinstance(d, dict) or "type" not in d:
+        raise ValueError(f"effects entry must be an object with a 'type', got {d!r}")
+    kind = kinds.get(d["type"])
+    if kind is None:
+        raise ValueError(f"effects.type must be one of {sorted(kinds)}, got {d['type']!r}")
+    fields = {k: v for k, v in d.items() if k != "type"}
+    allowed = set(kind.__dataclass_fields__)
+    for k in fields:
+        if k not in allowed:
+            raise ValueError(f"effects.{d['type']}: unknown key {k!r} (allowed: {sorted(allowed)})")
+    for k, v in fields.items():
+        want = type(kind.__dataclass_fields__[k].default)
+        if want is bool and not isinstance(v, bool):
+            raise ValueError(f"effects.{d['type']}.{k} must be a boolean, got {v!r}")
+        if want is float and (isinstance(v, bool) or not isinstance(v, int | float)):
+            raise ValueError(f"effects.{d['type']}.{k} must be a number, got {v!r}")
+    e = kind(**{k: (float(v) if not isinstance(v, bool) else v) for k, v in fields.items()})
+    e.validate()
+    return e

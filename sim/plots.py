@@ -1,0 +1,107 @@
+"""Plots of a scenario run (matplotlib, Agg backend: no display needed).
+
+- ``gait_diagram``: support (solid) / transfer (dashed) per leg over time, as thesis
+  Fig. 3.10a;
+- ``margins``: stability margin ME, longitudinal margin MEL and kinematic margin C over time,
+  with the ME_min floor (3.1);
+- ``footholds_map``: touchdowns over the forbidden-zone map (zones filled, safety discs
+  outlined, thesis 3.12), the body track, the field, obstacles and the planned path.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
+
+from robot_server.model import LEG_NAMES  # noqa: E402
+from sim.world import World  # noqa: E402
+
+LEG_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def gait_diagram(t: np.ndarray, support: np.ndarray, path: Path,
+                 window_s: float = 60.0) -> Path:
+    """Gait timing diagram of the first ``window_s`` [s]: one row per leg (1 at the top),
+    solid while the leg supports, dashed while in transfer. ``t`` (n,) [s], ``support``
+    (n, 6) bool."""
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    sel = t <= (t[0] + window_s if len(t) else 0.0)
+    tt, ss = t[sel], support[sel]
+    for leg in range(6):
+        y = 6 - leg
+        for on, style in ((True, "-"), (False, "--")):
+            yy = np.where(ss[:, leg] == on, y, np.nan)
+            ax.plot(tt, yy, style, color="k" if on else "0.4", lw=2.5 if on else 1.2)
+    ax.set_yticks(range(1, 7), [f"{6 - i} {LEG_NAMES[5 - i]}" for i in range(6)])
+    ax.set_ylim(0.5, 6.5)
+    ax.set_xlabel("t [s]")
+    ax.set_title("Gait diagram (solid: support, dashed: transfer)")
+    ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def margins(t: np.ndarray, m: np.ndarray, me_min: float, path: Path) -> Path:
+    """Stability margin ME, longitudinal margin MEL [m] and kinematic margin C over time;
+    ``m`` (n, 3) columns ME, MEL, C."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    a1.plot(t, m[:, 0], label="ME (stability)")
+    a1.plot(t, m[:, 1], label="MEL (longitudinal)", alpha=0.7)
+    a1.axhline(me_min, color="r", ls="--", lw=1, label="ME_min")
+    a1.set_ylabel("margin [m]")
+    a1.legend(loc="upper right", fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.plot(t, m[:, 2], color="tab:green", label="C (kinematic)")
+    a2.axhline(0.0, color="r", ls="--", lw=1)
+    a2.set_ylabel("kinematic margin")
+    a2.set_xlabel("t [s]")
+    a2.legend(loc="upper right", fontsize=8)
+    a2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def footholds_map(world: World, footholds: np.ndarray, track: np.ndarray, path: Path,
+                  planned: list | None = None) -> Path:
+    """Touchdowns ``footholds`` (n, 3) = leg (1..6), x, y [m] over the forbidden zones; the
+    body track ``track`` (m, 2) [m]; the planned path's points ``planned`` [(x, y)] if any."""
+    fig, ax = plt.subplots(figsize=(8, 6))
+    if world.field is not None:
+        ax.add_patch(MplPolygon(np.asarray(world.field.exterior.coords), fill=False,
+                                ec="0.3", lw=1, ls=":"))
+    for ob in world.obstacles:
+        ax.add_patch(MplPolygon(np.asarray(ob.exterior.coords), fc="0.75", ec="0.4"))
+    for z in world.forbidden:
+        ax.add_patch(Circle((z.x, z.y), z.safety_m, fill=False, ec="r", lw=0.6, alpha=0.6))
+        ax.add_patch(Circle((z.x, z.y), z.radius_m, fc="r", ec="none", alpha=0.6))
+    if planned:
+        p = np.asarray(planned)
+        ax.plot(p[:, 0], p[:, 1], "--", color="0.5", lw=1, label="planned path")
+    if len(track):
+        ax.plot(track[:, 0], track[:, 1], "k-", lw=1, label="body track")
+    for leg in range(6):
+        sel = footholds[:, 0] == leg + 1
+        if sel.any():
+            ax.plot(footholds[sel, 1], footholds[sel, 2], "o", ms=3, color=LEG_COLOURS[leg],
+                    label=f"{leg + 1} {LEG_NAMES[leg]}")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east [m]")
+    ax.set_ylabel("y north [m]")
+    ax.set_title("Footholds and forbidden zones (filled: zone, ring: safety disc)")
+    ax.legend(loc="best", fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

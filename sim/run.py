@@ -1,0 +1,355 @@
+"""The headless scenario runner (DESIGN "Headless scenario runner", a contract).
+
+``run_scenario(scenario, out_dir)`` builds the world, the backend, the robot's terrain map,
+the free gait, the localizer and the mission driver, runs the control loop of
+``robot_server.controller`` until the mission ends or ``duration_s`` passes, and writes into
+``out_dir``:
+
+- ``trajectory.csv``: ``t,x,y,yaw,x_est,y_est,yaw_est,var_x,var_y,var_yaw,segment,gait``
+  (true pose, estimate, covariance diagonal; every control tick);
+- ``footholds.csv``: ``t,leg,x,y,z`` (true world position of every touchdown; leg 1..6);
+- ``alarms.csv``: ``id,t,x,y,sigma_m`` (header only until the detector issue);
+- ``summary.json``: the run's metrics (see ``SUMMARY_KEYS``);
+- plots (``sim.plots``): ``gait_diagram.png``, ``margins.png``, ``footholds.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robot_server.controller import Controller
+from robot_server.gait.types import GaitCommand, GaitMode, StopReason
+from robot_server.localization import LocalizationConfig, make_localizer
+from robot_server.model import SILO6
+from robot_server.port import BodyPose
+from robot_server.tracking import PathTracker, TrackingParams
+from sim.scenario import Scenario
+from sim.world import World, terrain_map_from
+
+TRAJECTORY_COLUMNS = ("t", "x", "y", "yaw", "x_est", "y_est", "yaw_est", "var_x", "var_y",
+                      "var_yaw", "segment", "gait")
+FOOTHOLD_COLUMNS = ("t", "leg", "x", "y", "z")
+ALARM_COLUMNS = ("id", "t", "x", "y", "sigma_m")
+SUMMARY_SCHEMA = "dylema.sim.summary/1"
+
+STALL_WINDOW_S = 120.0
+"""A run ends early as "stalled" when the body has neither moved 5 mm nor turned 0.5° over
+this long while the mission still asks for motion."""
+
+
+# ---------------------------------------------------------------------- mission drivers
+@dataclass
+class DriverOutput:
+    """One tick of a mission driver: the gait command, the segment index, whether the mission
+    is complete, and the tracker's stop reason (None = none)."""
+
+    command: GaitCommand
+    segment: int
+    done: bool
+    stop_reason: str | None = None
+
+
+class OpenLoopDriver:
+    """Constant crab angle and yaw rate at the scenario speed (EXP-1: no tracking); ends after
+    ``distance_m`` [m] travelled according to the estimate (None = never)."""
+
+    def __init__(self, crab_deg: float, yaw_rate_dps: float, speed: float,
+                 distance_m: float | None) -> None:
+        self.cmd = GaitCommand(math.radians(crab_deg), speed, math.radians(yaw_rate_dps),
+                               GaitMode.CRAB)
+        self.distance_m = distance_m
+        self._travelled = 0.0
+        self._last: tuple[float, float] | None = None
+
+    def step(self, x: float, y: float, yaw: float, dt: float,
+             budget_exceeded: bool = False) -> DriverOutput:
+        if self._last is not None:
+            self._travelled += math.hypot(x - self._last[0], y - self._last[1])
+        self._last = (x, y)
+        done = self.distance_m is not None and self._travelled >= self.distance_m
+        if done:
+            return DriverOutput(GaitCommand(0.0, 0.0, 0.0, GaitMode.CRAB), 0, True)
+        return DriverOutput(self.cmd, 0, False)
+
+
+class TrackerDriver:
+    """The chapter-7 tracker (``robot_server.tracking.PathTracker``) over a path."""
+
+    def __init__(self, path: Any, speed: float) -> None:
+        self.tracker = PathTracker(path, TrackingParams(speed=max(speed, 1e-3)))
+
+    def step(self, x: float, y: float, yaw: float, dt: float,
+             budget_exceeded: bool = False) -> DriverOutput:
+        out = self.tracker.step(x, y, yaw, dt, budget_exceeded=budget_exceeded)
+        return DriverOutput(out.command, out.segment, out.done, out.stop_reason)
+
+
+def _segments_xy(driver: Any) -> list[tuple[np.ndarray, np.ndarray]]:
+    if isinstance(driver, TrackerDriver):
+        return [(np.asarray(s.start, float), np.asarray(s.end, float))
+                for s in driver.tracker.path.segments]
+    return []
+
+
+# ---------------------------------------------------------------------- building blocks
+def build_backend(sc: Scenario, world: World, robot: SILO6, sensors: Any,
+                  backend: str | None = None) -> Any:
+    """The hardware port for this scenario: the kinematic simulator or MuJoCo."""
+    kind = backend or sc.backend
+    start = BodyPose(sc.start.x, sc.start.y, 0.0, 0.0, 0.0, math.radians(sc.start.yaw_deg))
+    if kind == "kinematic":
+        from sim.kinematic_backend import KinematicBackend
+
+        return KinematicBackend(world, robot, start, sc.effects, sensors, seed=sc.seed)
+    if kind == "mujoco":
+        from sim.mujoco_backend import MujocoBackend
+
+        return MujocoBackend(world, robot, start, sc.effects, sensors, seed=sc.seed)
+    raise ValueError(f"backend must be kinematic or mujoco, got {kind!r}")
+
+
+def not_yet_used(sc: Scenario) -> list[str]:
+    """Scenario keys accepted but not acted on yet by this runner (later issues)."""
+    out = []
+    if sc.mines:
+        out.append("mines")
+    if sc.clutter:
+        out.append("clutter")
+    if "detector" in sc.sensors:
+        out.append("sensors.detector")
+    return out
+
+
+def _sensor_suite(sc: Scenario) -> Any:
+    # Exact encoders and no compass/DGPS when the controller trusts the truth and the file
+    # asks for no sensors: the fastest configuration for gait experiments.
+    if sc.localization == "truth" and not sc.sensors:
+        return None
+    from sim.sensors import SensorsConfig, SensorSuite
+
+    cfg = SensorsConfig.from_dict({k: v for k, v in sc.sensors.items() if k != "detector"})
+    return SensorSuite(cfg, sc.datum, sc.seed + 1)
+
+
+def _driver(sc: Scenario, world: World) -> Any:
+    m = sc.mission
+    if m.type == "open_loop":
+        return OpenLoopDriver(m.crab_deg, m.yaw_rate_dps, sc.speed_mps, m.distance_m)
+    if m.type == "path":
+        return TrackerDriver(m.points, sc.speed_mps)
+    from robot_server.planning import CoverageParams, plan_coverage
+
+    path = plan_coverage(world.field, CoverageParams(swath_m=m.swath_m),
+                         obstacles=world.obstacles, start=(sc.start.x, sc.start.y))
+    return TrackerDriver(path, sc.speed_mps)
+
+
+# ---------------------------------------------------------------------- the run
+def run_scenario(sc: Scenario, out_dir: str | Path, backend: str | None = None,
+                 progress: bool = True, plots: bool = True,
+                 source: str | None = None) -> dict:
+    """Run ``sc`` and write the contract's files into ``out_dir``; returns the summary."""
+    from robot_server.gait import FreeGait
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    wall0 = time.perf_counter()
+    robot = SILO6()
+    world = sc.world()
+    sensors = _sensor_suite(sc)
+    port = build_backend(sc, world, robot, sensors, backend)
+    tmap = terrain_map_from(world, sc.terrain_map.uncertainty_m, sc.terrain_map.height_error_m,
+                            seed=sc.seed + 2)
+    first = port.read()
+    gait = FreeGait(robot, sc.gait, tmap,
+                    initial_feet_body=robot.forward_kinematics(first.joint_angles))
+    localizer = None
+    if sc.localization != "truth":
+        yaw0 = math.radians(sc.start.yaw_deg)
+        cfg = LocalizationConfig.from_dict(sc.localization_config).with_start(
+            sc.start.x, sc.start.y, yaw0)
+        localizer = make_localizer(sc.localization, robot, cfg, sc.datum)
+    ctrl = Controller(robot, gait, localizer, terrain_height=tmap.height)
+    driver = _driver(sc, world)
+    segs = _segments_xy(driver)
+
+    dt = sc.dt_s
+    n_max = int(math.ceil(sc.duration_s / dt - 1e-9))
+    traj: list[tuple] = []
+    footholds: list[tuple] = []
+    support_log = np.zeros((n_max, 6), bool)
+    margins = np.full((n_max, 3), np.nan)  # stability, longitudinal, kinematic
+    stop_ticks: Counter[str] = Counter()
+    tracker_stops: Counter[str] = Counter()
+    events: list[tuple[float, str]] = []
+    loc_err: list[float] = []
+    transverse: list[float] = []
+    unreachable_ticks = 0
+    end_reason = "duration"
+    start_xy = np.array([sc.start.x, sc.start.y])
+    line_dir = None
+    if sc.mission.type == "open_loop" and sc.mission.yaw_rate_dps == 0:
+        a = math.radians(sc.start.yaw_deg + sc.mission.crab_deg)
+        line_dir = np.array([math.cos(a), math.sin(a)])
+    stall_ref: tuple[float, float, float, float] | None = None
+
+    bar = _progress(n_max, progress)
+    frame = first
+    k = 0
+    for k in range(n_max):
+        est = ctrl.estimate(frame)
+        d = driver.step(est.x, est.y, est.yaw, dt, budget_exceeded=bool(est.budget_exceeded))
+        if d.stop_reason:
+            tracker_stops[d.stop_reason] += 1
+        tick = ctrl.act(frame, est, d.command, dt)
+        port.command(tick.joint_targets)
+        port.step(dt)
+        g = tick.gait
+        truth = frame.truth
+        var = np.diag(est.P)
+        traj.append((frame.t, truth.x, truth.y, truth.yaw, est.x, est.y, est.yaw,
+                     var[0], var[1], var[2], d.segment, d.command.mode.value))
+        support_log[k] = g.support
+        margins[k] = (g.stability_margin, g.longitudinal_margin, g.kinematic_margin)
+        if g.stop_reason is not StopReason.NONE:
+            stop_ticks[g.stop_reason.value] += 1
+        events.extend((frame.t, e) for e in g.events)
+        if not tick.reachable.all():
+            unreachable_ticks += 1
+        loc_err.append(math.hypot(est.x - truth.x, est.y - truth.y))
+        txy = np.array([truth.x, truth.y])
+        if segs and d.segment < len(segs):
+            a, b = segs[d.segment]
+            u = b - a
+            transverse.append(abs(float(u[0] * (txy - a)[1] - u[1] * (txy - a)[0]))
+                              / float(np.linalg.norm(u)))
+        elif line_dir is not None:
+            v = txy - start_xy
+            transverse.append(abs(float(line_dir[0] * v[1] - line_dir[1] * v[0])))
+        frame = port.read()
+        for leg, x, y, z in frame.extras.get("touchdowns", ()):
+            footholds.append((frame.t, leg + 1, x, y, z))
+        if bar is not None:
+            bar.update(1)
+        if d.done:
+            end_reason = "mission_complete"
+            break
+        # Stall: the mission wants motion but the body has not moved for a long time.
+        p = frame.truth
+        if stall_ref is None or d.command.speed == 0 and d.command.yaw_rate == 0:
+            stall_ref = (frame.t, p.x, p.y, p.yaw)
+        elif (math.hypot(p.x - stall_ref[1], p.y - stall_ref[2]) > 0.005
+              or abs(math.remainder(p.yaw - stall_ref[3], 2 * math.pi)) > math.radians(0.5)):
+            stall_ref = (frame.t, p.x, p.y, p.yaw)
+        elif frame.t - stall_ref[0] >= STALL_WINDOW_S:
+            end_reason = "stalled"
+            break
+    if bar is not None:
+        bar.close()
+    n = k + 1
+    port.close()
+    wall = time.perf_counter() - wall0
+    sim_time = n * dt
+
+    fh = np.array([f[2:4] for f in footholds]).reshape(-1, 2)
+    track = np.array([r[1:3] for r in traj])
+    summary: dict[str, Any] = {
+        "schema": SUMMARY_SCHEMA,
+        "scenario": source,
+        "seed": sc.seed,
+        "backend": backend or sc.backend,
+        "localization": sc.localization,
+        "mission": sc.mission.type,
+        "end_reason": end_reason,
+        "completed": end_reason == "mission_complete"
+        or (end_reason == "duration" and sc.mission.type == "open_loop"
+            and sc.mission.distance_m is None),
+        "ticks": n,
+        "sim_time_s": round(sim_time, 6),
+        "wall_time_s": round(wall, 3),
+        "real_time_factor": round(sim_time / wall, 1) if wall > 0 else None,
+        "distance_m": float(np.sum(np.hypot(*np.diff(track, axis=0).T))) if n > 1 else 0.0,
+        "footholds": len(footholds),
+        "forbidden_footholds": int(world.in_forbidden(fh).sum()),
+        "safety_disc_footholds": int(world.in_forbidden(fh, safety=True).sum()),
+        "min_stability_margin_m": _nanmin(margins[:n, 0]),
+        "min_longitudinal_margin_m": _nanmin(margins[:n, 1]),
+        "min_kinematic_margin": _nanmin(margins[:n, 2]),
+        "localization_error_mean_m": float(np.mean(loc_err)),
+        "localization_error_max_m": float(np.max(loc_err)),
+        "localization_error_final_m": float(loc_err[-1]),
+        "transverse_error_rms_m": float(np.sqrt(np.mean(np.square(transverse))))
+        if transverse else None,
+        "transverse_error_max_m": float(np.max(transverse)) if transverse else None,
+        "coverage_fraction": _coverage(sc, world, track),
+        "mines_found": None,
+        "mines_total": len(sc.mines),
+        "stop_reasons": dict(sorted(stop_ticks.items())),
+        "tracker_stop_reasons": dict(sorted(tracker_stops.items())),
+        "unreachable_ticks": unreachable_ticks,
+        "gait_events": len(events),
+        "not_yet_used": not_yet_used(sc),
+    }
+    _write_csv(out / "trajectory.csv", TRAJECTORY_COLUMNS, traj,
+               ("{:.3f}", "{:.6f}", "{:.6f}", "{:.6f}", "{:.6f}", "{:.6f}", "{:.6f}",
+                "{:.6e}", "{:.6e}", "{:.6e}", "{}", "{}"))
+    _write_csv(out / "footholds.csv", FOOTHOLD_COLUMNS, footholds,
+               ("{:.3f}", "{}", "{:.6f}", "{:.6f}", "{:.6f}"))
+    _write_csv(out / "alarms.csv", ALARM_COLUMNS, [], ())
+    if events:
+        _write_csv(out / "events.csv", ("t", "event"), events, ("{:.3f}", "{}"))
+    if plots:
+        from sim import plots as sim_plots
+
+        t = np.array([r[0] for r in traj])
+        summary["plots"] = [p.name for p in (
+            sim_plots.gait_diagram(t, support_log[:n], out / "gait_diagram.png"),
+            sim_plots.margins(t, margins[:n], sc.gait.me_min, out / "margins.png"),
+            sim_plots.footholds_map(world, np.array([f[1:4] for f in footholds]).reshape(-1, 3),
+                                    track, out / "footholds.png",
+                                    planned=[s[0] for s in segs] + [segs[-1][1]] if segs else None),
+        )]
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _nanmin(a: np.ndarray) -> float | None:
+    a = a[np.isfinite(a)]
+    return float(a.min()) if len(a) else None
+
+
+def _coverage(sc: Scenario, world: World, track: np.ndarray) -> float | None:
+    if sc.mission.type != "coverage" or world.field is None or len(track) < 2:
+        return None
+    from robot_server.planning import coverage_fraction, swept_area
+
+    return float(coverage_fraction(world.field, swept_area(track, sc.mission.swath_m)))
+
+
+def _write_csv(path: Path, header: tuple[str, ...], rows: list[tuple],
+               fmt: tuple[str, ...]) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for r in rows:
+            w.writerow([f_.format(v) for f_, v in zip(fmt, r, strict=True)])
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    # delay: only runs that last more than a few seconds show a bar.
+    return tqdm(total=total, file=sys.stderr, unit="tick", delay=3.0, mininterval=0.5,
+                leave=False)

@@ -1,0 +1,125 @@
+"""The safety state machine, with explicit time."""
+
+from __future__ import annotations
+
+import pytest
+
+from robot_server.safety import Reason, Rejected, SafetyMachine, SafetyParams, SafetyState
+
+S = SafetyState
+
+
+def running() -> SafetyMachine:
+    m = SafetyMachine()
+    m.load_mission(0.0, 0)
+    m.start(0.0, 0)
+    return m
+
+
+def test_mission_lifecycle_start_pause_resume_done():
+    m = SafetyMachine()
+    with pytest.raises(Rejected, match="no mission loaded"):
+        m.start(0.0, 0)
+    m.load_mission(0.0, 0)
+    assert m.start(1.0, 10).state is S.MISSION and m.moving_source == "mission"
+    assert m.pause(2.0, 20).state is S.PAUSED and m.status.reason is Reason.OPERATOR
+    assert m.moving_source is None
+    assert m.resume(3.0, 30).state is S.MISSION
+    with pytest.raises(Rejected, match="abort it first"):
+        m.load_mission(3.5, 35)
+    st = m.mission_done(4.0, 40)
+    assert (st.state, st.reason, st.tick) == (S.IDLE, Reason.MISSION_DONE, 40)
+    assert [c.state for c in m.take_changes()] == [S.MISSION, S.PAUSED, S.MISSION, S.IDLE]
+
+
+def test_teleop_deadman_stops_after_half_a_second():
+    m = SafetyMachine()  # deadman_s = 0.5 (DESIGN)
+    m.teleop(10.0, 100)
+    assert m.tick(10.5, 105).state is S.TELEOP  # exactly 0.5 s: still alive
+    st = m.tick(10.6, 106)
+    assert (st.state, st.reason) == (S.STOPPED, Reason.DEADMAN)
+    assert m.teleop(11.0, 110).state is S.TELEOP  # a new command takes control again
+
+
+def test_teleop_refused_during_a_mission_and_estop():
+    m = running()
+    with pytest.raises(Rejected):
+        m.teleop(1.0, 1)
+    m.estop(1.0, 1)
+    with pytest.raises(Rejected):
+        m.teleop(1.1, 2)
+
+
+def test_estop_is_latched_from_any_state_until_reset():
+    for prepare in (lambda m: None, lambda m: m.teleop(0.0, 0),
+                    lambda m: (m.load_mission(0, 0), m.start(0, 0))):
+        m = SafetyMachine()
+        prepare(m)
+        assert m.estop(1.0, 10, local=True).reason is Reason.ESTOP_LOCAL
+        for call in (m.start, m.resume, m.pause):
+            with pytest.raises(Rejected):
+                call(1.5, 15)
+        assert m.tick(99.0, 990, position_sigma_m=9.0, stations=0, stations_before=1).state \
+            is S.ESTOPPED
+        after = m.reset_estop(2.0, 20)
+        assert after.state is (S.PAUSED if m.mission_loaded else S.IDLE)
+    with pytest.raises(Rejected, match="not engaged"):
+        SafetyMachine().reset_estop(0.0, 0)
+
+
+def test_localization_budget_stops_a_mission_only():
+    m = running()  # budget 0.10 m
+    assert m.tick(1.0, 1, position_sigma_m=0.10).state is S.MISSION
+    st = m.tick(1.1, 2, position_sigma_m=0.11)
+    assert (st.state, st.reason) == (S.STOPPED, Reason.LOCALIZATION)
+    assert "0.110" in st.detail
+    assert m.resume(2.0, 3).state is S.MISSION
+    t = SafetyMachine()
+    t.teleop(0.0, 0)  # the operator drives by sight: no localization stop
+    assert t.tick(0.1, 1, position_sigma_m=5.0).state is S.TELEOP
+
+
+def test_stability_floor_stops_only_when_it_persists():
+    m = SafetyMachine(SafetyParams(stall_timeout_s=2.0))
+    m.load_mission(0.0, 0)
+    m.start(0.0, 0)
+    for k in range(20):  # 1.9 s held at the floor: the free gait's normal speed gating
+        assert m.tick(0.1 * k, k, stability_stop=True).state is S.MISSION
+    m.tick(2.0, 20, stability_stop=False)  # the gate opened: the timer restarts
+    for k in range(21, 43):  # held from 2.1 s to 4.2 s: > 2 s
+        m.tick(0.1 * k, k, stability_stop=True)
+    assert (m.status.state, m.status.reason) == (S.STOPPED, Reason.STABILITY)
+
+
+def test_no_foothold_stops_immediately():
+    m = running()
+    st = m.tick(1.0, 1, no_foothold=True)
+    assert (st.state, st.reason) == (S.STOPPED, Reason.NO_FOOTHOLD)
+
+
+def test_link_loss_pauses_by_default_and_continues_by_policy():
+    m = running()
+    assert m.tick(1.0, 1, stations=1, stations_before=1).state is S.MISSION
+    st = m.tick(1.1, 2, stations=0, stations_before=1)
+    assert (st.state, st.reason) == (S.PAUSED, Reason.LINK_LOST)
+    assert m.resume(5.0, 50).state is S.MISSION  # a station came back and said so
+    c = running()
+    c.set_link_policy("continue")
+    assert c.tick(1.1, 2, stations=0, stations_before=1).state is S.MISSION
+    # A script that never declared a station does not "lose" a link it never had.
+    assert running().tick(1.0, 1, stations=0, stations_before=0).state is S.MISSION
+
+
+@pytest.mark.parametrize(("field", "value"), [("deadman_s", 0.0), ("localization_budget_m", 0.0),
+                                              ("stall_timeout_s", 0.1), ("link_policy", "x")])
+def test_params_out_of_bounds_are_named(field, value):
+    with pytest.raises(ValueError, match=field):
+        SafetyParams(**{field: value}).validate()
+
+
+def test_estimator_budget_flag_stops_and_the_returning_fix_resumes():
+    m = running()
+    st = m.tick(1.0, 1, position_sigma_m=0.012, budget_exceeded=True)  # 2σ = 0.024 > 0.02
+    assert (st.state, st.reason) == (S.STOPPED, Reason.LOCALIZATION)
+    assert m.tick(1.1, 2, position_sigma_m=0.012, budget_exceeded=True).state is S.STOPPED
+    assert m.tick(1.2, 3, position_sigma_m=0.008, budget_exceeded=False).state is S.MISSION
