@@ -5,8 +5,8 @@ Target: >= 20× real time on one core with the full model and gait (a 10 m × 10
 
 Runs, each from a standing start, crab gait straight ahead at the nominal 0.05 m/s:
 
-1. ``physics only`` (baseline): the robot standing, servos holding, no gait — the cost of
-   the 50 physics steps of one 0.1 s control tick.
+1. ``physics only`` (baseline), flat and rough: the robot standing, servos holding, no gait —
+   the cost of the 50 physics steps of one 0.1 s control tick.
 2. ``flat + gait``: walking on flat ground; time per tick split into gait, IK, physics.
 3. ``rough + gait``: the same on a random rough height field (amplitude 0.03 m).
 4. ``kinematic + gait`` (baseline for the gait): the same walk on the kinematic backend.
@@ -36,21 +36,22 @@ from sim.mujoco_walk import GaitLoop  # noqa: E402
 from sim.world import TerrainSpec, World, terrain_map_from  # noqa: E402
 
 DT = 0.1
+ROUGH = TerrainSpec("rough", amplitude_m=0.03, wavelength_m=1.0, seed=1)
 
 
-def physics_only(seconds: float) -> dict:
-    b = MujocoBackend(World.build())
+def physics_only(seconds: float, terrain: TerrainSpec, label: str) -> dict:
+    b = MujocoBackend(World.build(terrain=terrain))
     q = b.read().joint_angles
     n = int(round(seconds / DT))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         b.command(q)
         b.step(DT)
         b.read()
-    wall = time.perf_counter() - t0
-    return {"run": "physics only (standing)", "sim_s": n * DT, "wall_s": wall,
-            "rtf": n * DT / wall, "physics_ms": 1e3 * wall / n, "gait_ms": 0.0, "ik_ms": 0.0,
-            "distance_m": 0.0}
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"run": label, "sim_s": n * DT, "wall_s": wall, "cpu_s": cpu,
+            "rtf": n * DT / wall, "rtf_cpu": n * DT / cpu, "physics_ms": 1e3 * wall / n,
+            "gait_ms": 0.0, "ik_ms": 0.0, "distance_m": 0.0}
 
 
 def walk(seconds: float, terrain: TerrainSpec, label: str) -> dict:
@@ -59,12 +60,13 @@ def walk(seconds: float, terrain: TerrainSpec, label: str) -> dict:
     loop = GaitLoop(b, world)
     x0 = b.read().truth.x
     n = int(round(seconds / DT))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         loop.tick()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     tt = loop.times
-    return {"run": label, "sim_s": n * DT, "wall_s": wall, "rtf": n * DT / wall,
+    return {"run": label, "sim_s": n * DT, "wall_s": wall, "cpu_s": cpu, "rtf": n * DT / wall,
+            "rtf_cpu": n * DT / cpu,
             "physics_ms": 1e3 * tt.physics / n, "gait_ms": 1e3 * tt.gait / n,
             "ik_ms": 1e3 * tt.ik / n, "distance_m": loop.frame.truth.x - x0}
 
@@ -81,16 +83,17 @@ def kinematic_walk(seconds: float) -> dict:
     n = int(round(seconds / DT))
     frame = kb.read()
     x0 = frame.truth.x
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         res = ctl.act(frame, ctl.estimate(frame), cmd, DT)
         kb.command(res.joint_targets)
         kb.step(DT)
         frame = kb.read()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"run": "kinematic + gait (baseline)", "sim_s": n * DT, "wall_s": wall,
-            "rtf": n * DT / wall, "physics_ms": float("nan"), "gait_ms": float("nan"),
-            "ik_ms": float("nan"), "distance_m": frame.truth.x - x0}
+            "cpu_s": cpu, "rtf": n * DT / wall, "rtf_cpu": n * DT / cpu,
+            "physics_ms": float("nan"), "gait_ms": float("nan"), "ik_ms": float("nan"),
+            "distance_m": frame.truth.x - x0}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,27 +105,34 @@ def main(argv: list[str] | None = None) -> int:
         print("--seconds must be > 0", file=sys.stderr)
         return 2
     rows = [
-        physics_only(args.seconds),
+        physics_only(args.seconds, TerrainSpec(), "physics only, flat (standing)"),
+        physics_only(args.seconds, ROUGH, "physics only, rough (standing)"),
         walk(args.seconds, TerrainSpec(), "mujoco flat + gait"),
-        walk(args.seconds, TerrainSpec("rough", amplitude_m=0.03, wavelength_m=1.0, seed=1),
-             "mujoco rough + gait"),
+        walk(args.seconds, ROUGH, "mujoco rough + gait"),
         kinematic_walk(args.seconds),
     ]
-    hdr = (f"{'run':30s} {'sim s':>6s} {'wall s':>7s} {'RTF':>7s} {'physics ms':>10s} "
-           f"{'gait ms':>8s} {'IK ms':>6s} {'dist m':>7s}")
+    hdr = (f"{'run':30s} {'sim s':>6s} {'wall s':>7s} {'RTF':>7s} {'RTF cpu':>7s} "
+           f"{'physics ms':>10s} {'gait ms':>8s} {'IK ms':>6s} {'dist m':>7s}")
     print(hdr)
     print("-" * len(hdr))
     for r in rows:
         print(f"{r['run']:30s} {r['sim_s']:6.0f} {r['wall_s']:7.2f} {r['rtf']:7.1f} "
+              f"{r['rtf_cpu']:7.1f} "
               f"{r['physics_ms']:10.2f} {r['gait_ms']:8.2f} {r['ik_ms']:6.3f} "
               f"{r['distance_m']:7.2f}")
     target = 20.0
-    ok = all(r["rtf"] >= target for r in rows[1:3])
-    print(f"target: MuJoCo with gait >= {target:.0f}x real time: {'met' if ok else 'NOT met'}")
+    walks = [r for r in rows if "+ gait" in r["run"] and "mujoco" in r["run"]]
+    ok = all(r["rtf"] >= target for r in walks)
+    ok_cpu = all(r["rtf_cpu"] >= target for r in walks)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"target: MuJoCo with gait >= {target:.0f}x real time: wall {'met' if ok else 'NOT met'}"
+          f", CPU time {'met' if ok_cpu else 'NOT met'} (load average {load:.1f}: on a shared "
+          "machine the CPU-time factor is the one-core figure)")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     affinity = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     args.out.write_text(json.dumps({
         "benchmark": "bench_mujoco", "target_rtf": target, "target_met": ok,
+        "target_met_cpu_time": ok_cpu, "load_average": load,
         "cpu_affinity": affinity, "python": platform.python_version(),
         "timestamp": time.strftime("%Y-%m-%dT%H:%M:%S"), "rows": rows,
     }, indent=2))

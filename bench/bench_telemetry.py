@@ -185,10 +185,45 @@ def robot_cpu(scenario: Path, tmp: Path, seconds: float) -> dict:
                 time.sleep(seconds)
                 out[f"cpu_{phase}_percent"] = 100 * (cpu_seconds(proc.pid) - c0) / (
                     time.monotonic() - t0)
+            out.update(estop_latency(c))
     finally:
         proc.terminate()
         proc.wait(10)
     return out
+
+
+def estop_latency(c, repeats: int = 10) -> dict:
+    """Wall time from sending ``estop`` to the first telemetry of a tick that held the joints
+    (the tick after the request took effect), with the mission running; and the control
+    ticks between the request taking effect and that tick."""
+    import threading
+
+    states: list[m.RobotState] = []
+    cond = threading.Condition()
+
+    def on_state(st: m.RobotState) -> None:
+        with cond:
+            states.append(st)
+            cond.notify_all()
+
+    c.on_state(on_state)
+    lat, ticks = [], []
+    for _ in range(repeats):
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        rep = c.call("estop")
+        tick_e = rep.safety.tick
+        with cond:
+            cond.wait_for(lambda e=tick_e: bool(states) and states[-1].safety.state ==
+                          "estopped" and states[-1].tick > e, timeout=5)
+            held = states[-1]
+        lat.append((time.monotonic() - t0) * 1e3)
+        ticks.append(held.tick - rep.safety.tick)
+        assert c.call("estop", m.EstopRequest(action="reset")).ok
+        assert c.call("mission.resume").ok
+    a = np.array(lat)
+    return {"estop_to_hold_p50_ms": pct(a, 50), "estop_to_hold_max_ms": float(a.max()),
+            "estop_hold_ticks_max": int(max(ticks)), "control_period_ms": 100.0}
 
 
 def main() -> int:
@@ -201,7 +236,7 @@ def main() -> int:
     scenario = tmp / "scenario.json"
     scenario.write_text(json.dumps(SCENARIO))
 
-    res: dict = {"machine": {"cpus": os.cpu_count()}}
+    res: dict = {"machine": {"cpus": os.cpu_count(), "loadavg_1_5_15": os.getloadavg()}}
     res["loop_baseline"] = loop_jitter(ns.ticks, False, scenario, tmp)
     res["loop_telemetry"] = loop_jitter(ns.ticks, True, scenario, tmp)
     from robot_server.outbox import AlarmOutbox
@@ -238,6 +273,9 @@ def main() -> int:
          + ", ".join(f"{x:.0f}" for x in l1["flood_received_per_s"])),
         ("robot server CPU idle / mission [%]", f"{cpu['cpu_idle_percent']:.1f} / "
          f"{cpu['cpu_mission_percent']:.1f}"),
+        ("e-stop request → holding telemetry p50 / max [ms]",
+         f"{cpu['estop_to_hold_p50_ms']:.0f} / {cpu['estop_to_hold_max_ms']:.0f}  "
+         f"(≤ {cpu['estop_hold_ticks_max']} tick after the request; period 100 ms)"),
     ]
     w = max(len(a) for a, _ in rows)
     for a, b in rows:

@@ -140,12 +140,6 @@ def collect(store: Store, field_name: str) -> ExportData:
     )
 
 
-def _num(v: float, nd: int | None = None) -> float | None:
-    if v != v:  # NaN = NULL
-        return None
-    return round(float(v), nd) if nd is not None else float(v)
-
-
 def _chunks(n: int, progress: Progress | None, size: int = 10_000):
     for i in range(0, max(n, 1), size):
         yield i, min(n, i + size)
@@ -153,22 +147,33 @@ def _chunks(n: int, progress: Progress | None, size: int = 10_000):
             progress(min(n, i + size), n)
 
 
+def _rounded(a: np.ndarray, nd: int) -> list[float | None]:
+    """``a`` rounded to ``nd`` decimals as a list, NaN (SQL NULL) as None."""
+    vals = np.round(a, nd).tolist()
+    if np.isnan(a).any():
+        return [None if v != v else v for v in vals]
+    return vals
+
+
+_PROPERTY_KEYS = ("kind", "id", "robot_id", "mission_id", "seq", "time", "status", "sigma_m",
+                  "signal", "fix_quality", "hdop", "utm_zone", "easting", "northing", "lat",
+                  "lon")
+
+
 def _alarm_properties(d: ExportData, i0: int, i1: int) -> list[dict]:
+    """The properties of alarms i0..i1 (same keys in every format), built column-wise."""
     c = d.columns
-    east = np.round(d.easting[i0:i1], 4).tolist()
-    north = np.round(d.northing[i0:i1], 4).tolist()
-    out = []
-    for k, i in enumerate(range(i0, i1)):
-        out.append({
-            "kind": "alarm", "id": c["id"][i], "robot_id": c["robot_id"][i],
-            "mission_id": c["mission_id"][i], "seq": int(c["seq"][i]),
-            "time": str(d.times[i]), "status": c["status"][i],
-            "sigma_m": _num(c["sigma_m"][i], 4), "signal": _num(c["signal"][i], 3),
-            "fix_quality": int(c["fix_quality"][i]), "hdop": _num(c["hdop"][i], 2),
-            "utm_zone": d.zone, "easting": east[k], "northing": north[k],
-            "lat": float(d.lat[i]), "lon": float(d.lon[i]),
-        })
-    return out
+    n = i1 - i0
+    cols = (
+        ["alarm"] * n, c["id"][i0:i1].tolist(), c["robot_id"][i0:i1].tolist(),
+        c["mission_id"][i0:i1].tolist(), c["seq"][i0:i1].astype(int).tolist(),
+        d.times[i0:i1].tolist(), c["status"][i0:i1].tolist(),
+        _rounded(c["sigma_m"][i0:i1], 4), _rounded(c["signal"][i0:i1], 3),
+        c["fix_quality"][i0:i1].astype(int).tolist(), _rounded(c["hdop"][i0:i1], 2),
+        [d.zone] * n, _rounded(d.easting[i0:i1], 4), _rounded(d.northing[i0:i1], 4),
+        d.lat[i0:i1].tolist(), d.lon[i0:i1].tolist(),
+    )
+    return [dict(zip(_PROPERTY_KEYS, row, strict=True)) for row in zip(*cols, strict=True)]
 
 
 def to_geojson(d: ExportData, progress: Progress | None = None) -> str:
@@ -189,13 +194,12 @@ def to_geojson(d: ExportData, progress: Progress | None = None) -> str:
         feats.append({"type": "Feature",
                       "geometry": {"type": "MultiPolygon", "coordinates": d.swept},
                       "properties": {"kind": "swept_area", "field": f.name}})
-    lon, lat = d.lon.tolist(), d.lat.tolist()
     for i0, i1 in _chunks(d.n, progress):
-        props = _alarm_properties(d, i0, i1)
         feats.extend(
             {"type": "Feature", "id": p["id"],
-             "geometry": {"type": "Point", "coordinates": [lon[i], lat[i]]}, "properties": p}
-            for i, p in zip(range(i0, i1), props, strict=True)
+             "geometry": {"type": "Point", "coordinates": [p["lon"], p["lat"]]},
+             "properties": p}
+            for p in _alarm_properties(d, i0, i1)
         )
     return msgspec.json.encode({"type": "FeatureCollection", "features": feats}).decode()
 

@@ -531,10 +531,8 @@ class Store:
         out: dict[str, np.ndarray] = {}
         text = {"id", "robot_id", "mission_id", "status"}
         for name, col in zip(_ALARM_COLS, cols, strict=True):
-            if name in text:
-                out[name] = np.array(col, dtype=object)
-            else:
-                out[name] = np.array([np.nan if v is None else v for v in col], dtype=float)
+            # numpy turns None (SQL NULL) into NaN for float arrays.
+            out[name] = np.array(col, dtype=object if name in text else float)
         return out
 
     def last_seq(self, robot_id: str) -> int:

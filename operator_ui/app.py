@@ -24,6 +24,7 @@ import viser
 from operator_ui.fleet import Fleet, RobotView
 from operator_ui.link import LinkCallbacks, LinkError, StationLink
 from operator_ui.scene import RobotDrawing, SceneView
+from operator_ui.storage import StationDb
 from operator_ui.teleop import TeleopParams, TeleopSetpoint, TeleopStreamer
 from protocol import messages as m
 from protocol.session import SessionOptions, add_session_arguments, options_from_args
@@ -83,10 +84,8 @@ class Station:
         self.draw_log: deque = deque(maxlen=5000)
         """(robot t [s], state seq, station monotonic receive [s], monotonic drawn [s])."""
 
-        from db.store import Store  # imported here so the UI module imports without db
-
         Path(params.db_path).parent.mkdir(parents=True, exist_ok=True)
-        self.db = Store(params.db_path)
+        self.db = StationDb(params.db_path)
         self.server = viser.ViserServer(host=params.host, port=params.port, label="DYLEMA")
         self.server.gui.configure_theme(
             control_width="large", dark_mode=False, show_logo=False,
@@ -158,6 +157,12 @@ class Station:
 
     def _on_event(self, rid: str, ev: m.Event) -> None:
         self.fleet.add_event(rid, ev)
+        try:
+            self.db.run(lambda s: s.add_event(t=time.time(), level=ev.level, code=ev.code,
+                                              text=ev.text, robot_id=rid))
+        except ValueError as e:
+            self.link.stats.errors += 1
+            self.link.stats.last_error = f"event from {rid}: {e}"
 
     def _on_presence(self, rid: str, alive: bool) -> None:
         self.fleet.set_alive(rid, alive)

@@ -323,14 +323,18 @@ class SceneView:
         body = nodes["body"]
         body.position = (p.x, p.y, p.z)  # type: ignore[attr-defined]
         body.wxyz = yaw_wxyz(p.roll, p.pitch, p.yaw)  # type: ignore[attr-defined]
-        scene.add_line_segments(
-            f"{base}/legs", leg_segments_world(r, p, d.joint_angles), (40, 40, 40),
-            thickness=0.02,
-        )
-        ell = uncertainty_ellipse(d.cov_xy, (p.x, p.y), k=2.0)
-        scene.add_line_segments(
-            f"{base}/sigma2", outline_segments(ell, 0.006), (200, 0, 200), thickness=0.01
-        )
+        legs = leg_segments_world(r, p, d.joint_angles).astype(np.float32)
+        ell = outline_segments(uncertainty_ellipse(d.cov_xy, (p.x, p.y), k=2.0), 0.006)
+        if "legs" not in nodes:
+            # Created once, then only their points change (cheaper for the browser than
+            # replacing the nodes at the telemetry rate).
+            nodes["legs"] = scene.add_line_segments(f"{base}/legs", legs, (40, 40, 40),
+                                                    thickness=0.02)
+            nodes["sigma2"] = scene.add_line_segments(f"{base}/sigma2", ell, (200, 0, 200),
+                                                      thickness=0.01)
+        else:
+            nodes["legs"].points = legs  # type: ignore[attr-defined]
+            nodes["sigma2"].points = ell.astype(np.float32)  # type: ignore[attr-defined]
         truth = nodes["truth"]
         if d.truth is not None and self.show_truth:
             t = d.truth

@@ -98,6 +98,9 @@ class Datum:
     def latlon_to_utm(self, lat_deg, lon_deg):
         """UTM (easting, northing) [m] of WGS84 ``lat_deg``, ``lon_deg`` [deg]."""
         fwd, _ = _transformers(int(self.epsg))
+        if isinstance(lat_deg, float) and isinstance(lon_deg, float):  # hot path: one fix
+            e, n = fwd.transform(lon_deg, lat_deg)
+            return float(e), float(n)
         e, n = fwd.transform(np.asarray(lon_deg, float), np.asarray(lat_deg, float))
         return _out(np.asarray(e), lat_deg), _out(np.asarray(n), lat_deg)
 
@@ -110,6 +113,8 @@ class Datum:
     # ------------------------------------------------------------------ UTM ↔ local
     def utm_to_local(self, easting, northing):
         """Local (x east, y north) [m] from UTM [m]."""
+        if isinstance(easting, float) and isinstance(northing, float):
+            return easting - self.easting, northing - self.northing
         x = np.asarray(easting, float) - self.easting
         y = np.asarray(northing, float) - self.northing
         return _out(x, easting), _out(y, easting)

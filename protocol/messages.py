@@ -105,10 +105,20 @@ class MissionProgress(msgspec.Struct, kw_only=True):
     done: bool = False
 
 
+SAFETY_STATES: tuple[str, ...] = ("idle", "teleop", "mission", "paused", "stopped", "estopped")
+"""Values of ``SafetyInfo.state`` (``robot_server.safety.SafetyState``)."""
+SAFETY_REASONS: tuple[str, ...] = (
+    "none", "operator", "teleop_deadman", "station_link_lost", "localization_budget_exceeded",
+    "stability_margin_at_floor", "no_valid_foothold", "estop_station", "estop_local", "fault",
+    "mission_done", "mission_aborted",
+)
+"""Values of ``SafetyInfo.reason`` (``robot_server.safety.Reason``)."""
+
+
 class SafetyInfo(msgspec.Struct, kw_only=True):
-    """The safety state machine (``robot_server.safety.SafetyState``): ``state`` one of idle,
-    teleop, mission, paused, stopped, estopped; ``reason`` why it is paused/stopped/estopped
-    (``robot_server.safety.Reason``; "none" otherwise); ``since`` [s] uptime (wall clock) it
+    """The safety state machine: ``state`` one of ``SAFETY_STATES`` (idle, teleop, mission,
+    paused, stopped, estopped); ``reason`` why it is paused/stopped/estopped, one of
+    ``SAFETY_REASONS`` ("none" otherwise); ``since`` [s] uptime (wall clock) it
     entered the state; ``tick`` control tick it entered the state; ``detail`` free text."""
 
     state: str

@@ -164,6 +164,10 @@ def render() -> str:
     for verb in keys.VERBS:
         out.append(f"| `{verb}` | `{messages.REQUESTS[verb].__name__}` | "
                    f"`{messages.REPLIES[verb].__name__}` |")
+    out += ["", "Safety states (`SafetyInfo.state`): "
+            + ", ".join(f"`{v}`" for v in messages.SAFETY_STATES) + ".", "",
+            "Safety reasons (`SafetyInfo.reason`): "
+            + ", ".join(f"`{v}`" for v in messages.SAFETY_REASONS) + "."]
     out += ["", "Error codes (`ErrorInfo.code`):", ""]
     src = inspect.getsource(messages)
     block = src[src.index("ErrorCode = Literal["):]

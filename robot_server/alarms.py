@@ -49,6 +49,10 @@ class AlarmParams:
       provisional zone's extra radius (≥ the pass spacing).
     - ``pinpoint_sigma_m`` σ of the centroid around the object [m]; ``arm_sigma_m`` σ of the
       arm forward kinematics per axis [m].
+    - ``fit_support`` in (0, 1): samples above this fraction of a peak's value enter its
+      dipole fit (lower: more samples, more contamination by neighbours);
+      ``residual_fraction`` >= 0: a further peak must exceed this fraction of the signal the
+      objects already found explain at that sample.
     """
 
     threshold: float = 1.0
@@ -62,9 +66,11 @@ class AlarmParams:
     object_radius_m: float = 0.06
     k_sigma: float = 3.0
     safety_margin_m: float = 0.035
-    provisional_margin_m: float = 0.13
+    provisional_margin_m: float = 0.10
     pinpoint_sigma_m: float = 0.008
     arm_sigma_m: float = 0.002
+    fit_support: float = 0.2
+    residual_fraction: float = 0.3
 
     def validate(self) -> None:
         """Raise ValueError naming the first parameter out of bounds."""
@@ -73,6 +79,8 @@ class AlarmParams:
         if not 0 < self.low_threshold <= self.threshold:
             raise ValueError(f"low_threshold must be in (0, threshold], got "
                              f"{self.low_threshold}")
+        if not 0 < self.fit_support < 1:
+            raise ValueError(f"fit_support must be in (0, 1), got {self.fit_support}")
         for name in ("link_radius_m", "close_after_s", "peak_radius_m", "separation_m",
                      "object_radius_m"):
             if not getattr(self, name) > 0:
@@ -134,8 +142,16 @@ class _Cluster:
     fix: list[tuple[int, float | None]] = field(default_factory=list)
     hits: int = 0
     t_last: float = 0.0
-    zone_at: tuple[float, float] | None = None
-    peak: float = 0.0
+    edge: list[bool] = field(default_factory=list)
+    zones_at: list[tuple[float, float]] = field(default_factory=list)
+    fresh: bool = False
+
+    def absorb(self, other: _Cluster) -> None:
+        for name in ("t", "xy", "s", "cov", "fix", "edge", "zones_at"):
+            getattr(self, name).extend(getattr(other, name))
+        self.hits += other.hits
+        self.t_last = max(self.t_last, other.t_last)
+        self.fresh = self.fresh or other.fresh
 
 
 @dataclass(frozen=True)
@@ -154,55 +170,125 @@ def sigma_radius(cov_xy: np.ndarray) -> float:
     return float(np.sqrt(max(lam, 0.0)))
 
 
-def dipole_fit(xy: np.ndarray, s: np.ndarray) -> np.ndarray | None:
-    """Position (2,) [m] of a point target from samples ``xy`` (n, 2) [m], signals ``s`` (n,).
+@dataclass(frozen=True)
+class DipoleFit:
+    """A point target fitted to detector samples: position ``p0`` (2,) [m] and the model
+    s(p) = 1 / (b |p − p₀|² + a)³ (eq. D-1 rewritten; b > 0)."""
+
+    p0: np.ndarray
+    b: float
+    a: float
+
+    def signal(self, xy: np.ndarray) -> np.ndarray:
+        """Predicted signal at head positions ``xy`` (n, 2) [m]."""
+        d2 = np.sum((np.asarray(xy) - self.p0) ** 2, axis=1)
+        q = np.maximum(self.b * d2 + self.a, 1e-12)
+        return 1.0 / (q * q * q)
+
+
+def dipole_fit(xy: np.ndarray, s: np.ndarray, noise: float = 0.15,
+               relative_floor: float = 0.05) -> DipoleFit | None:
+    """Point target from samples ``xy`` (n, 2) [m] with signals ``s`` (n,).
 
     The detector response s = A / (1 + (d_z² + ρ²)/R_c²)³ (docs/alarms.md, eq. D-1) makes
     s^(−1/3) = b |p − p₀|² + a exactly quadratic in the head position p, i.e. linear in
-    (|p|², x, y, 1): s^(−1/3) = c₁|p|² + c₂x + c₃y + c₄ with p₀ = −(c₂, c₃) / (2 c₁). Solved by
-    weighted least squares, rows weighted by s^(4/3) (the noise of s^(−1/3) for a constant
-    noise on s). None when the fit is degenerate (c₁ ≤ 0 or fewer than 4 samples)."""
-    if len(s) < 4 or np.any(s <= 0):
+    (|p|², x, y, 1): s^(−1/3) = c₁|p|² + c₂x + c₃y + c₄ with p₀ = −(c₂, c₃) / (2 c₁),
+    b = c₁, a = c₄ − b |p₀|². Solved by weighted least squares, rows weighted by s^(4/3)
+    (the noise of s^(−1/3) for a constant noise on s), then refitted with a floor for the
+    head-height error (``relative_floor`` of the minimum, ``noise`` the signal noise σ in
+    detector units). None when degenerate (b ≤ 0, a ≤ 0 or
+    fewer than 4 positive samples)."""
+    ok = s > 0
+    xy, s = xy[ok], s[ok]
+    if len(s) < 4:
         return None
     c = xy.mean(axis=0)  # centred for conditioning
     p = xy - c
+    # Samples on one line (a single pass) leave the position across it undetermined.
+    if np.linalg.eigvalsh(p.T @ p / len(p))[0] < 0.02**2:
+        return None
     A = np.column_stack([np.einsum("ni,ni->n", p, p), p[:, 0], p[:, 1], np.ones(len(p))])
     y = s ** (-1.0 / 3.0)
     w = s ** (4.0 / 3.0)
     coef, *_ = np.linalg.lstsq(A * w[:, None], y * w, rcond=None)
-    if not coef[0] > 1e-9:
+    if coef[0] > 1e-9:
+        # Second pass: the head-height servo error adds a noise on s^(−1/3) proportional to
+        # its minimum a (d_z² varies), a floor under the signal-noise term
+        # (σ_s/3) s^(−4/3): weights 1/√(term² + (relative_floor · a)²), σ_s in units of τ.
+        a0 = max(float(coef[3] - (coef[1] ** 2 + coef[2] ** 2) / (4 * coef[0])), 1e-9)
+        sd = np.hypot(noise / 3.0 * s ** (-4.0 / 3.0), relative_floor * a0)
+        w = 1.0 / sd
+        coef, *_ = np.linalg.lstsq(A * w[:, None], y * w, rcond=None)
+    b = float(coef[0])
+    if not b > 1e-9:
         return None
-    return c - coef[1:3] / (2.0 * coef[0])
+    p0c = -coef[1:3] / (2.0 * b)
+    a = float(coef[3] - b * (p0c @ p0c))
+    if not a > 0:
+        return None
+    return DipoleFit(c + p0c, b, a)
 
 
 def locate_peaks(
     xy: np.ndarray, s: np.ndarray, params: AlarmParams
-) -> list[tuple[int, np.ndarray]]:
-    """Objects in a closed cluster: (index of the peak sample, estimated position (2,)) for
-    each local maximum ≥ τ, strongest first, after non-maximum suppression.
+) -> list[tuple[int, np.ndarray, bool]]:
+    """Objects in a closed cluster: (index of the peak sample, estimated position (2,),
+    whether the dipole fit located it), strongest first.
 
-    ``xy`` (n, 2) [m], ``s`` (n,) signals. Position: ``dipole_fit`` over the samples within
-    ``peak_radius_m`` of the peak with s ≥ s_peak / 5, when the fit lands within
-    ``peak_radius_m`` of the peak sample; otherwise the half-maximum centroid (weighted
-    centroid of the samples with s ≥ s_peak / 2, weights s − s_peak / 2)."""
+    Signals of neighbouring objects add, so objects are taken out one at a time (as CLEAN
+    does in radio astronomy): the strongest local maximum ≥ τ of the residual signal is
+    fitted (``dipole_fit`` over the samples within ``peak_radius_m`` of it with residual ≥
+    ``fit_support`` × its value), its predicted signal is subtracted from every sample, and the next
+    maximum is sought. Each object is then refitted once with all the others subtracted.
+    A peak within ``separation_m`` of an accepted object is not a new object. When a fit is
+    degenerate or lands farther than ``peak_radius_m`` from its peak sample, the half-maximum
+    centroid is used and the object's samples are removed from the residual instead."""
     d = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1)
-    stronger_near = (d <= params.peak_radius_m) & (s[None, :] > s[:, None])
-    is_peak = (s >= params.threshold) & ~np.any(stronger_near, axis=1)
-    out: list[tuple[int, np.ndarray]] = []
-    for i in np.argsort(-s):
-        if not is_peak[i]:
-            continue
-        if any(np.hypot(*(xy[i] - xy[j])) < params.separation_m for j, _ in out):
-            continue
-        sel = (d[i] <= params.peak_radius_m) & (s >= 0.2 * s[i])
-        pos = dipole_fit(xy[sel], s[sel])
-        if pos is None or np.hypot(*(pos - xy[i])) > params.peak_radius_m:
-            half = 0.5 * s[i]
-            sel = (d[i] <= params.peak_radius_m) & (s >= half)
-            w = s[sel] - half
-            pos = (w[:, None] * xy[sel]).sum(axis=0) / w.sum() if w.sum() > 0 else xy[i].copy()
-        out.append((int(i), pos))
-    return out
+    near = d <= params.peak_radius_m
+    support = params.fit_support
+    resid = s.astype(float).copy()
+    objs: list[tuple[int, np.ndarray, DipoleFit | None, np.ndarray]] = []
+
+    def fit_at(i: int, r: np.ndarray) -> tuple[np.ndarray, DipoleFit | None, np.ndarray]:
+        sel = near[i] & (r >= support * r[i])
+        f = dipole_fit(xy[sel], r[sel])
+        if f is not None and np.hypot(*(f.p0 - xy[i])) <= params.peak_radius_m:
+            return f.p0, f, sel
+        half = 0.5 * r[i]
+        sel = near[i] & (r >= half)
+        w = r[sel] - half
+        pos = (w[:, None] * xy[sel]).sum(axis=0) / w.sum() if w.sum() > 0 else xy[i].copy()
+        return pos, None, near[i]
+
+    for _ in range(len(s)):
+        stronger = near & (resid[None, :] > resid[:, None])
+        # A new object must stand out of what was already explained: residuals of a strong
+        # object's imperfect fit (height servo noise) are a fraction of its signal there.
+        explained = s - resid
+        cand = ((resid >= params.threshold) & (resid >= params.residual_fraction * explained)
+                & ~np.any(stronger, axis=1))
+        for _, pos, _, _ in objs:
+            cand &= np.hypot(xy[:, 0] - pos[0], xy[:, 1] - pos[1]) >= params.separation_m
+        if not np.any(cand):
+            break
+        i = int(np.flatnonzero(cand)[np.argmax(resid[cand])])
+        pos, f, sel = fit_at(i, resid)
+        if f is not None:
+            resid = resid - f.signal(xy)
+        else:
+            resid = np.where(sel, 0.0, resid)
+        objs.append((i, pos, f, sel))
+    if len(objs) > 1:
+        refined = []
+        for k, (i, pos, f, sel) in enumerate(objs):
+            others = sum((g.signal(xy) for j, (_, _, g, _) in enumerate(objs)
+                          if j != k and g is not None), np.zeros(len(s)))
+            r = s - others
+            if r[i] >= params.threshold:
+                pos, f, sel = fit_at(i, r)
+            refined.append((i, pos, f, sel))
+        objs = refined
+    return [(i, pos, f is not None) for i, pos, f, _ in objs]
 
 
 class AlarmMerger:
@@ -223,6 +309,8 @@ class AlarmMerger:
         self._alarm_xy: list[tuple[float, float]] = []
         self.repeats = 0
         """Closed peaks dropped as repeat detections of an earlier alarm."""
+        self.edge_dropped = 0
+        """Closed peaks dropped because they lay at the end of a pass (beyond the strip)."""
 
     @property
     def open_clusters(self) -> int:
@@ -241,24 +329,33 @@ class AlarmMerger:
         head_cov: np.ndarray,
         fix_quality: int = 0,
         hdop: float | None = None,
+        at_edge: np.ndarray | None = None,
     ) -> MergeResult:
         """Process one tick's samples: ``t`` (K,) [s], ``head_xy`` (K, 2) [m, world frame,
         estimated], ``signal`` (K,), ``head_cov`` (2, 2) [m²] head position covariance this
-        tick (``scanning.head_world_covariance``); DGPS ``fix_quality``/``hdop`` now."""
+        tick (``scanning.head_world_covariance``); DGPS ``fix_quality``/``hdop`` now;
+        ``at_edge`` (K,) bool: samples at the end of a pass, where an object beyond the
+        pass end peaks. A peak on such a sample is not reported: the response is truncated
+        there, so its position is biased inward, and the object lies beyond this pass's
+        extent — coverage lanes must overlap so that the neighbouring lane's passes reach
+        over it (lane spacing ≤ 2 × (``SweepParams.half_width_m`` − ``edge_m``)). Its
+        forbidden zones stay."""
         p = self.params
         t = np.asarray(t, dtype=float).reshape(-1)
         xy = np.asarray(head_xy, dtype=float).reshape(-1, 2)
         s = np.asarray(signal, dtype=float).reshape(-1)
         zones: list[ForbiddenZone] = []
         cov = np.asarray(head_cov, dtype=float)
+        at_edge = np.zeros(len(s), bool) if at_edge is None else np.asarray(at_edge, bool)
         for i in np.flatnonzero(s >= p.low_threshold):
             pt = xy[i]
-            joined = None
-            for c in self._open:
-                cxy = np.asarray(c.xy)
-                if np.min(np.sum((cxy - pt) ** 2, axis=1)) <= p.link_radius_m**2:
-                    joined = c
-                    break
+            linked = [c for c in self._open
+                      if np.min(np.sum((np.asarray(c.xy) - pt) ** 2, axis=1))
+                      <= p.link_radius_m**2]
+            joined = linked[0] if linked else None
+            for other in linked[1:]:  # the sample bridges clusters: they are one
+                joined.absorb(other)
+                self._open.remove(other)
             if joined is None:
                 if s[i] < p.threshold:
                     continue
@@ -269,24 +366,40 @@ class AlarmMerger:
             joined.s.append(float(s[i]))
             joined.cov.append(cov)
             joined.fix.append((fix_quality, hdop))
+            joined.edge.append(bool(at_edge[i]))
             joined.t_last = float(t[i])
             if s[i] >= p.threshold:
                 joined.hits += 1
-            if joined.hits >= p.min_hits and s[i] > joined.peak:
-                joined.peak = float(s[i])
-                if joined.zone_at is None or np.hypot(pt[0] - joined.zone_at[0],
-                                                      pt[1] - joined.zone_at[1]) > 0.02:
-                    joined.zone_at = (float(pt[0]), float(pt[1]))
-                    sig = np.sqrt(p.pinpoint_sigma_m**2 + np.trace(cov) / 2)
-                    rad = self._zone_radius(sig, True)
-                    zones.append(ForbiddenZone(float(pt[0]), float(pt[1]), rad,
-                                               rad + p.safety_margin_m))
-            elif s[i] > joined.peak and joined.hits < p.min_hits:
-                joined.peak = float(s[i])
+                joined.fresh = True
+        for c in self._open:
+            if c.fresh and c.hits >= p.min_hits:
+                zones.extend(self._provisional_zones(c, cov))
+            c.fresh = False
         now = float(t[-1]) if len(t) else -np.inf
         alarms = self._close([c for c in self._open if now - c.t_last > p.close_after_s])
         zones.extend(self._final_zone(a) for a in alarms)
         return MergeResult(tuple(alarms), tuple(zones))
+
+    def _provisional_zones(self, c: _Cluster, cov: np.ndarray) -> list[ForbiddenZone]:
+        """A zone at every local signal maximum of the cluster not yet holding one (within
+        0.02 m): the object lies near its strongest sample once a pass has crossed it, and
+        a neighbour of a stronger object has a maximum of its own."""
+        p = self.params
+        xy = np.asarray(c.xy)
+        s = np.asarray(c.s)
+        hit = s >= p.threshold
+        xy_h, s_h = xy[hit], s[hit]
+        d2 = np.sum((xy_h[:, None, :] - xy[None, :, :]) ** 2, axis=-1)
+        stronger = (d2 <= p.peak_radius_m**2) & (s[None, :] > s_h[:, None])
+        out = []
+        sig = float(np.sqrt(p.pinpoint_sigma_m**2 + np.trace(cov) / 2))
+        rad = self._zone_radius(sig, True)
+        for x, y in xy_h[~np.any(stronger, axis=1)]:
+            if any(np.hypot(x - zx, y - zy) <= 0.02 for zx, zy in c.zones_at):
+                continue
+            c.zones_at.append((float(x), float(y)))
+            out.append(ForbiddenZone(float(x), float(y), rad, rad + p.safety_margin_m))
+        return out
 
     def flush(self) -> MergeResult:
         """Close every open cluster (end of mission, or the robot stops scanning)."""
@@ -306,7 +419,11 @@ class AlarmMerger:
                 continue
             xy = np.asarray(c.xy)
             s = np.asarray(c.s)
-            for i, pos in locate_peaks(xy, s, p):
+            edge = np.asarray(c.edge)
+            for i, pos, _fitted in locate_peaks(xy, s, p):
+                if edge[i]:
+                    self.edge_dropped += 1
+                    continue
                 if any(np.hypot(pos[0] - ax, pos[1] - ay) < p.duplicate_radius_m
                        for ax, ay in self._alarm_xy):
                     self.repeats += 1

@@ -132,7 +132,7 @@ class RobotServer:
         self._pub_event: Any = None
         self._decls: list[Any] = []
         self._bad_input_note = 0.0
-        self._pending_gait_events: list[str] = []
+        self._pending_events: list[tuple[str, str, str]] = []
 
     # ------------------------------------------------------------------ clock
     def uptime(self) -> float:
@@ -146,7 +146,8 @@ class RobotServer:
         s = self._session = open_session(opts)
         self._pub_state = s.declare_publisher(
             keys.state(self.rid), congestion_control=zenoh.CongestionControl.DROP)
-        self._pub_event = s.declare_publisher(keys.event(self.rid))
+        self._pub_event = s.declare_publisher(
+            keys.event(self.rid), congestion_control=zenoh.CongestionControl.BLOCK)
         self._decls += [
             s.declare_queryable(keys.rpc_all(self.rid), self._on_query),
             s.declare_subscriber(keys.teleop(self.rid), self._on_teleop),
@@ -201,7 +202,11 @@ class RobotServer:
             hdop=self._hdop if hdop is None else hdop,
             mission_id=self.mission.mission_id if self.mission else None, datum=self.datum)
         if self._session is not None:
-            self._session.put(keys.alarm(self.rid, alarm.id), codec.encode(alarm))
+            # Block rather than drop under congestion: an alarm is worth the wait (and the
+            # outbox replays it anyway).
+            self._session.put(keys.alarm(self.rid, alarm.id), codec.encode(alarm),
+                              congestion_control=zenoh.CongestionControl.BLOCK,
+                              priority=zenoh.Priority.INTERACTIVE_HIGH)
         return alarm
 
     # ------------------------------------------------------------------ callbacks
@@ -263,11 +268,11 @@ class RobotServer:
     def handle(self, verb: str, req: Any) -> m.Reply:
         """Carry out a validated request; ``ProtocolError`` (``rejected``/``invalid``) if it
         cannot be. Public so that tests and local tools can drive a robot without Zenoh."""
-        now, tick = self.uptime(), self.tick_count
         try:
             if verb == "mission.load":
                 return self._load(req)
             with self._lock:
+                now, tick = self.uptime(), self.tick_count
                 if verb.startswith("mission.") and req.mission_id is not None and (
                         self.mission is None or req.mission_id != self.mission.mission_id):
                     raise ProtocolError("rejected", f"mission_id {req.mission_id!r} is not the "
@@ -285,7 +290,7 @@ class RobotServer:
                     self.mission = None
                 elif verb == "estop":
                     if req.action == "engage":
-                        self._engage_estop(local=False)
+                        self._engage_estop(local=False, by=req.station)
                     else:
                         self.safety.reset_estop(now, tick)
                         self._hold_q = None
@@ -306,13 +311,14 @@ class RobotServer:
         except Rejected as e:
             raise ProtocolError("rejected", str(e)) from None
 
-    def _engage_estop(self, *, local: bool) -> None:
+    def _engage_estop(self, *, local: bool, by: str | None = None) -> None:
         with self._lock:
             if self.safety.status.state is not SafetyState.ESTOPPED:
                 # Freeze the joints where they were last commanded: nothing moves from the
                 # next command on (≤ 1 control period after the request).
                 self._hold_q = None if self._last_q is None else self._last_q.copy()
-            self.safety.estop(self.uptime(), self.tick_count, local=local)
+            detail = "local signal" if local else f"requested by station {by or '(anonymous)'}"
+            self.safety.estop(self.uptime(), self.tick_count, local=local, detail=detail)
             self._teleop = None
 
     def _load(self, req: m.MissionLoadRequest) -> m.MissionLoadReply:
@@ -324,7 +330,7 @@ class RobotServer:
                 raise Rejected("e-stop engaged: reset it first")
             pose = self._pose()
         try:  # planning may take a while: outside the lock, the loop keeps running
-            mission = Mission.load(req, (pose[0], pose[1]), self._tracking_params())
+            mission = Mission.load(req, (pose[0], pose[1]))
         except ValueError as e:
             raise ProtocolError("invalid", f"mission: {e}") from None
         with self._lock:
@@ -354,9 +360,6 @@ class RobotServer:
                              stall_timeout_s=p.stall_timeout_s, state_rate_hz=self.state_rate_hz,
                              control_period_s=self.params.period_s)
 
-    def _tracking_params(self) -> Any:
-        return None
-
     # ------------------------------------------------------------------ control loop
     def run(self, max_ticks: int | None = None) -> None:
         """Run the control loop at ``period_s / rate`` wall seconds per tick until ``stop``
@@ -365,7 +368,10 @@ class RobotServer:
         next_t = time.monotonic()
         n = 0
         while not self._stop.is_set() and (max_ticks is None or n < max_ticks):
-            self.tick()
+            try:
+                self.tick()
+            except Exception as e:  # noqa: BLE001 - freeze the robot, keep answering stations
+                self._fault(e)
             n += 1
             next_t += wall_period
             delay = next_t - time.monotonic()
@@ -407,19 +413,39 @@ class RobotServer:
                 self._command = cmd
                 self._last_q = np.array(result.joint_targets, float)
                 self.port.command(self._last_q)
-                for text in getattr(result.gait, "events", ()):
-                    self._pending_gait_events.append(text)
+                for text in result.gait.events:
+                    self._pending_events.append(("info", "gait", text))
             self.port.step(dt)
         for hook in self.tick_hooks:
             hook(self, frame, estimate)
         self._flush_safety_events()
-        if self._pending_gait_events:
-            events, self._pending_gait_events = self._pending_gait_events, []
-            for text in events:
-                self.event("info", "gait", text)
+        if self._pending_events:
+            events, self._pending_events = self._pending_events, []
+            for level, code, text in events:
+                self.event(level, code, text)
         k = max(1, round(1.0 / (self.state_rate_hz * dt)))
         if tick % k == 0:
             self.publish_state()
+
+    def _fault(self, e: Exception) -> None:
+        """A tick raised: hold the joints (latched like an e-stop) and tell the stations."""
+        text = f"{type(e).__name__}: {e}"
+        with self._lock:
+            first = self.safety.status.reason is not Reason.FAULT
+            if self._hold_q is None and self._last_q is not None:
+                self._hold_q = self._last_q.copy()
+            self.safety.fault(self.uptime(), self.tick_count, text)
+            self._teleop = None
+            try:
+                if self._hold_q is not None:
+                    self.port.command(self._hold_q)
+                self.port.step(self.params.period_s)
+            except Exception:  # noqa: BLE001 - the port itself failed: nothing more to do
+                pass
+        self._flush_safety_events()
+        if first:
+            self.event("error", "fault", f"control loop fault, robot frozen: {text}")
+        self.publish_state()  # the stations keep seeing the robot (frozen, reason "fault")
 
     def _decide(self, estimate: Any, dt: float) -> GaitCommand:
         source = self.safety.moving_source
@@ -441,23 +467,29 @@ class RobotServer:
         return g is not None and g.stop_reason is reason
 
     def _update_fix(self, frame: SensorFrame) -> None:
+        before = self._fix_quality
         for line in frame.nmea:
             fix = parse_gga(line)
             if isinstance(fix, GgaFix):
                 self._fix_quality, self._hdop, self._last_fix_t = fix.quality, fix.hdop, frame.t
         lost = self._last_fix_t is None or frame.t - self._last_fix_t > self.params.dgps_timeout_s
-        if lost and self._fix_quality != 0:
+        if lost:
             self._fix_quality, self._hdop = 0, None
-            self._pending_gait_events.append("DGPS fix lost")
+        if self._fix_quality != before:
+            if self._fix_quality == 0:
+                self._pending_events.append(("warning", "dgps_lost", "DGPS fix lost"))
+            else:
+                self._pending_events.append(
+                    ("info", "dgps_fix", f"DGPS fix quality {self._fix_quality}"))
 
     def _robot_t(self) -> float:
         return float(self._frame.t) if self._frame is not None else 0.0
 
     def _pose(self) -> tuple[float, float, float]:
-        """The estimated (x [m], y [m], yaw [rad]); before the first tick, the first frame's."""
+        """The estimated (x [m], y [m], yaw [rad]) of the last tick."""
         est = self._estimate
         if est is None:
-            est = self.controller.estimate(self.port.read())
+            raise Rejected("the control loop has not run yet: try again")
         return (float(est.x), float(est.y), float(est.yaw))
 
     def _safety_info(self) -> m.SafetyInfo:
@@ -504,7 +536,8 @@ class RobotServer:
                                        foot=tuple(map(float, feet_w[i])),  # type: ignore[arg-type]
                                        joints=tuple(map(float, q[i]))))  # type: ignore[arg-type]
         cmd = self._command
-        bv = gait.body_velocity if gait is not None else (0.0,) * 6
+        estopped = self.safety.status.state is SafetyState.ESTOPPED
+        bv = gait.body_velocity if gait is not None and not estopped else (0.0,) * 6
         self._state_seq += 1
         truth = None if frame is None or frame.truth is None else _pose_msg(frame.truth)
         teleop_t = self.safety.last_teleop

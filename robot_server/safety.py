@@ -11,7 +11,9 @@ States (``SafetyState``) and what moves between them::
     any ──estop (station or local signal)──▶ estopped ──reset──▶ idle (mission kept paused)
 
 ``stopped`` is left by the operator: ``mission.resume`` (when a mission is loaded) or a teleop
-command. ``estopped`` is latched: only ``reset`` leaves it. Link loss follows
+command — except ``stopped(localization)``, which goes back to ``mission`` by itself once the
+uncertainty is back within budget (SPEC §3: stop until the DGPS fix returns).
+``estopped`` is latched: only ``reset`` leaves it. Link loss follows
 ``SafetyParams.link_policy`` (pause, the default, or continue autonomously).
 
 Times are the robot's monotonic clock [s]; every method takes ``now`` explicitly, so the
@@ -62,6 +64,8 @@ class Reason(StrEnum):
     """E-stop requested by a station."""
     ESTOP_LOCAL = "estop_local"
     """E-stop from the robot's local signal (SIGUSR1 or the e-stop file)."""
+    FAULT = "fault"
+    """The control loop failed (an exception in localization, tracking or the gait)."""
     MISSION_DONE = "mission_done"
     MISSION_ABORTED = "mission_aborted"
 
@@ -213,12 +217,19 @@ class SafetyMachine:
             return self._go(SafetyState.IDLE, Reason.MISSION_DONE, now, tick)
         return self.status
 
-    def estop(self, now: float, tick: int, *, local: bool = False) -> SafetyStatus:
+    def estop(self, now: float, tick: int, *, local: bool = False,
+              detail: str = "") -> SafetyStatus:
         """E-stop from a station or the local signal: always accepted, latched."""
         if self.status.state is SafetyState.ESTOPPED:
             return self.status
         reason = Reason.ESTOP_LOCAL if local else Reason.ESTOP_STATION
-        return self._go(SafetyState.ESTOPPED, reason, now, tick)
+        return self._go(SafetyState.ESTOPPED, reason, now, tick, detail)
+
+    def fault(self, now: float, tick: int, detail: str) -> SafetyStatus:
+        """The control software failed: freeze like an e-stop (latched, reset to leave)."""
+        if self.status.state is SafetyState.ESTOPPED:
+            return self.status
+        return self._go(SafetyState.ESTOPPED, Reason.FAULT, now, tick, detail)
 
     def reset_estop(self, now: float, tick: int) -> SafetyStatus:
         """Leave the e-stop: to paused if a mission is loaded (resume explicitly), else idle."""

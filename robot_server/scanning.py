@@ -140,7 +140,10 @@ class SweepParams:
     - ``head_speed_mps`` speed of the head along a pass; ``sample_rate_hz`` detector samples.
     - ``head_height_m`` working height of the head above the ground; ``standing_height_m``
       hip plane above the ground (SILO6 H_m, eq. 3.18).
-    - ``min_lead_m`` swept ground wanted ahead of the farthest front touchdown.
+    - ``min_lead_m`` swept ground wanted ahead of the farthest front touchdown (covers the
+      terrain map's conservative rasterization, half a cell diagonal).
+    - ``edge_m`` samples this close to a pass end are flagged (alarms peaking there are left
+      to the neighbouring lane).
     """
 
     footprint_radius_m: float = 0.075
@@ -152,7 +155,8 @@ class SweepParams:
     sample_rate_hz: float = 50.0
     head_height_m: float = 0.05
     standing_height_m: float = 0.30
-    min_lead_m: float = 0.0
+    min_lead_m: float = 0.01
+    edge_m: float = 0.03
 
     @property
     def pass_spacing_m(self) -> float:
@@ -221,7 +225,8 @@ class SweepTick:
     the arm was commanded to; the simulator places the head from these and the true pose);
     ``head_world`` (K, 2) [m] the same points in the world frame through the *estimated* pose
     (what alarms and the swept map are built from); ``q`` (K, 5) [rad] arm joint targets;
-    ``pass_id`` (K,) index of the raster pass each sample belongs to.
+    ``pass_id`` (K,) index of the raster pass each sample belongs to; ``at_edge`` (K,) bool
+    samples within ``SweepParams.edge_m`` of a pass end.
     """
 
     t: np.ndarray
@@ -229,6 +234,7 @@ class SweepTick:
     head_world: np.ndarray
     q: np.ndarray
     pass_id: np.ndarray
+    at_edge: np.ndarray
 
 
 class ArmSweep:
@@ -264,7 +270,9 @@ class ArmSweep:
     def _new_pass(self, pose: BodyPose) -> None:
         p = self.params
         if self._centre is None:
-            x_line = p.line_x_max_m
+            # The first line at the near edge of the band overlaps the start footprint, so
+            # no strip between it and the first pass is ever left unswept.
+            x_line = p.line_x_min_m
         else:
             x_line = self._line_x_body(pose) + p.pass_spacing_m
         x_line = float(np.clip(x_line, p.line_x_min_m, p.line_x_max_m))
@@ -281,9 +289,9 @@ class ArmSweep:
         """Swept lead [m]: how far the front edge of the last *completed* pass lies ahead of
         the farthest forward touchdown (body x of that line + footprint radius − the front of
         the work volumes grown by the foot radius). Negative: the feet could outrun the sweep.
-        Before the first pass is complete only the start footprint is swept: lead 0."""
+        Before the first pass is complete: −inf (the robot waits for it)."""
         if self._prev_centre is None:
-            return 0.0
+            return -np.inf
         return self._line_x_body(pose, self._prev_centre) + self.params.footprint_radius_m \
             - footprint_extent(robot)[0]
 
@@ -300,6 +308,7 @@ class ArmSweep:
         c, s = np.cos(pose.yaw), np.sin(pose.yaw)
         world = np.empty((n, 2))
         pid = np.empty(n, dtype=int)
+        edge = np.empty(n, dtype=bool)
         ds = p.head_speed_mps * dt / n
         for i in range(n):
             x_line = self._line_x_body(pose)
@@ -307,13 +316,14 @@ class ArmSweep:
                 self._new_pass(pose)
             world[i] = self._centre + self._s * self._along
             pid[i] = self._pass
+            edge[i] = abs(self._s) >= self._half - p.edge_m
             self._s += self._dir * ds
         self._t_last = t
         d = world - np.array([pose.x, pose.y])
         body = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1],
                                 np.full(n, p.head_z_body)])
         q, _ = self.arm.inverse_kinematics(body, pose.roll, pose.pitch)
-        return SweepTick(ts, body, world, q, pid)
+        return SweepTick(ts, body, world, q, pid, edge)
 
 
 def head_world_covariance(
@@ -428,9 +438,10 @@ class ScanningUnit:
         self._pose = BodyPose(0.0, 0.0)
         self._last: tuple[int, np.ndarray] | None = None  # (pass id, world xy) of last sample
 
-    def mark_start(self, pose: BodyPose, robot: SILO6) -> np.ndarray:
-        """Mark the start footprint (``start_footprint``) as swept; returns its polygon."""
-        poly = start_footprint(pose, robot)
+    def mark_start(self, pose: BodyPose, robot: SILO6, margin_m: float = 0.03) -> np.ndarray:
+        """Mark the start footprint (``start_footprint`` grown by ``margin_m`` [m], more than
+        the terrain raster's cell diagonal) as swept; returns its polygon."""
+        poly = start_footprint(pose, robot, margin_m)
         if self.terrain is not None:
             self.terrain.mark_swept_polygon(poly)
         return poly
@@ -449,7 +460,8 @@ class ScanningUnit:
         mid = tick.head_body[len(tick.head_body) // 2, :2]
         cov = head_world_covariance(pose_cov, self._pose.yaw, mid,
                                     self.merger.params.arm_sigma_m)
-        result = self.merger.feed(tick.t, tick.head_world, signals, cov, fix_quality, hdop)
+        result = self.merger.feed(tick.t, tick.head_world, signals, cov, fix_quality, hdop,
+                                  tick.at_edge)
         polys = self.swept_polygons(tick)
         if self.terrain is not None:
             # Zones first: a foothold search between the two calls must not see the new

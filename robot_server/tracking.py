@@ -73,6 +73,8 @@ class TrackingParams:
     - ``compensate_heading``: crab angle α = β − ε_φ (erratum 9) instead of the thesis's α = β.
     - ``connector_mode`` "spin" (thesis: spin, walk forward, spin) or "crab" (walk the
       connector sideways while turning toward the next swath).
+    - ``connector_turn``: with "crab", turn toward the next swath while walking the
+      connector (True) or keep the heading and spin at the next swath's start (False).
     - ``crab_connector_max_m`` [m] (> 0): transits longer than this always use "spin".
     """
 
@@ -85,6 +87,7 @@ class TrackingParams:
     max_yaw_rate: float = 0.08
     compensate_heading: bool = True
     connector_mode: str = "spin"
+    connector_turn: bool = True
     crab_connector_max_m: float = 2.0
 
     def validate(self) -> None:
@@ -162,7 +165,10 @@ class PathTracker:
         )
 
     def _connector_heading(self, i: int, yaw: float) -> float:
-        """φ_D on a crab connector: the heading of the next sweep segment (turn while walking)."""
+        """φ_D on a crab connector: the heading of the next sweep segment (turn while walking),
+        or, without ``connector_turn``, the heading of the segment before the connector."""
+        if not self.params.connector_turn:
+            return self.path.segments[i - 1].heading
         for s in self.path.segments[i + 1 :]:
             if s.kind is SegmentKind.SWEEP:
                 return s.heading

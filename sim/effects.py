@@ -44,6 +44,9 @@ class Backlash:
     - ``kd_m_per_rad`` [m/rad] > 0: K_d of eq. 6.8, relating slide and roll kick
       (roll = slide / K_d).
     - ``roll_sign`` ±1: sign of the roll kick for a slide to the left.
+    - ``yaw_rad`` [rad] in [-0.05, 0.05]: the body also turns about its centre by
+      ``yaw_rad × slide / shift_m`` with each slide (the thesis's robot "tends to move and
+      turn to one side", 6.4.1); 0 = slides only.
     """
 
     shift_m: float = 0.003
@@ -52,6 +55,7 @@ class Backlash:
     by_middle_leg: bool = False
     kd_m_per_rad: float = 1.37
     roll_sign: float = -1.0
+    yaw_rad: float = 0.0
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first parameter out of range."""
@@ -65,6 +69,8 @@ class Backlash:
             raise ValueError(f"backlash.kd_m_per_rad must be > 0, got {self.kd_m_per_rad}")
         if self.roll_sign not in (-1.0, 1.0):
             raise ValueError(f"backlash.roll_sign must be -1 or 1, got {self.roll_sign}")
+        if not -0.05 <= self.yaw_rad <= 0.05:
+            raise ValueError(f"backlash.yaw_rad must be in [-0.05, 0.05], got {self.yaw_rad}")
 
     def slide(self, new_state: GaitState, rng: np.random.Generator) -> float:
         """Signed sideways slide [m] (+ = body left) when the gait enters ``new_state``;
@@ -79,6 +85,10 @@ class Backlash:
         if self.jitter_m > 0:
             d += rng.normal(0.0, self.jitter_m)
         return float(d)
+
+    def yaw_turn(self, slide_m: float) -> float:
+        """Yaw turn [rad] of the body about its centre that comes with a slide [m]."""
+        return float(self.yaw_rad * slide_m / self.shift_m) if self.shift_m > 0 else 0.0
 
     def roll_offset(self, slide_m: float) -> float:
         """Roll offset [rad] carried while the tripod is in transfer after a slide [m]."""
@@ -115,15 +125,17 @@ class FootSlip:
 Effect = Backlash | FootSlip
 
 
+_TRIPOD1_MASK = np.isin(np.arange(6), TRIPODS[0])
+
+
 def gait_state(contact: np.ndarray) -> GaitState:
     """The roll method's gait state from the contact flags (6,) bool: "support" when all six
     feet are down, else the tripod with more feet in the air."""
     up = ~np.asarray(contact, bool)
     if not up.any():
         return "support"
-    n1 = int(up[list(TRIPODS[0])].sum())
-    n2 = int(up[list(TRIPODS[1])].sum())
-    return "tripod1" if n1 >= n2 else "tripod2"
+    n1 = int(np.count_nonzero(up & _TRIPOD1_MASK))
+    return "tripod1" if 2 * n1 >= int(np.count_nonzero(up)) else "tripod2"
 
 
 def effect_from_dict(d: dict) -> Effect:

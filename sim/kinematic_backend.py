@@ -41,9 +41,16 @@ def fit_rigid(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ca, cb = a.mean(axis=0), b.mean(axis=0)
     h = (a - ca).T @ (b - cb)
     u, _, vt = np.linalg.svd(h)
-    d = 1.0 if np.linalg.det(vt.T @ u.T) >= 0 else -1.0
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    r = vt.T @ u.T
+    if _det3(r) < 0:  # a reflection: flip the weakest axis
+        vt[2] *= -1.0
+        r = vt.T @ u.T
     return r, cb - r @ ca
+
+
+def _det3(m: np.ndarray) -> float:
+    (a, b, c), (d, e, f), (g, h, i) = m.tolist()  # plain floats: far cheaper than np.linalg
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
 
 
 def euler_zyx(r: np.ndarray) -> tuple[float, float, float]:
@@ -278,6 +285,14 @@ class KinematicBackend:
             shift = d * side
             self._p = self._p + shift
             self._feet_w[self._contact] += shift
+            turn = bl.yaw_turn(d)
+            if turn:
+                # The supporting feet turn with the body about its centre.
+                c, s = np.cos(turn), np.sin(turn)
+                rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+                rel = self._feet_w[self._contact] - self._p
+                self._feet_w[self._contact] = self._p + rel @ rz.T
+                self._r_leg = rz @ self._r_leg
             self._slides.append((self._t, d))
             roll += bl.roll_offset(d)
         self._roll_offset = roll

@@ -4,7 +4,8 @@ The robot is the generated model ``sim/assets/silo6/silo6.xml`` (``sim.mjcf``); 
 built from the same ``sim.world.World`` the kinematic backend uses:
 
 - terrain: a plane for ``flat`` and ``slope`` (exact), a MuJoCo height field sampled from
-  ``World.height`` on a ``hfield_resolution_m`` grid for ``rough``;
+  ``World.height`` for ``rough``, on the coarsest grid whose bilinear cells stay within
+  ``hfield_tolerance_m`` of the surface (at most ``hfield_resolution_m``);
 - obstacles: one convex prism (mesh) per polygon, ``obstacle_height_m`` tall.
 
 ``command(q)`` sets the position-servo targets, ``step(dt)`` runs ``round(dt / timestep)``
@@ -20,16 +21,20 @@ Imperfections (``effects``), each named, seeded and configurable:
   tripod is in transfer the supporting tripod's middle leg (3 or 4, the most loaded, thesis
   Fig. 6.6) yields vertically by the gear play that tilts the body by ``roll_offset()``: the
   inclinometer sees the roll, the encoders (motor side) do not.
-- ``sim.effects.FootSlip``: at each detected touchdown the foot slides by ``offset()`` on the
-  ground (its friction is lowered for ``slip_duration_s`` while the leg pushes it there) and
-  stays there for the rest of its support phase.
+- ``sim.effects.FootSlip``: at the physics step a foot's contact closes (before it takes
+  load) the foot is displaced by ``offset()`` along the ground and stays there for the rest of
+  its support phase (the leg's targets carry the offset, the encoders see it). Lowering the
+  foot's friction instead was tried and rejected: the internal forces of a six-legged stance
+  then relax through the slippery foot and the robot veers systematically (y −0.25 m over
+  7 m whatever the seed), which is not what a zero-mean slip model says.
 - ``LegCompliance`` (here): servo stiffness scale per leg (worn gearboxes, flexible links).
 - ``MujocoParams.friction`` / ``ground_solref``: slippery or soft ground (slip on slopes).
 
 ``read().extras``: ``touchdowns`` (tuple of (leg, x, y, z) true world touchdowns since the
 previous read), ``gait_state`` ("support" | "tripod1" | "tripod2"), ``backlash_slides``
 (tuple of (t, slide_m)), ``contact_force`` (6,) [N] normal foot forces, ``com`` (3,) [m, world]
-whole-robot centre of mass, ``foot_slips`` (tuple of (t, leg, dx, dy)).
+whole-robot centre of mass, ``foot_slips`` (tuple of (t, leg, dx, dy)), and with a sensor
+suite ``dgps_truth`` (as the kinematic backend).
 """
 
 from __future__ import annotations
@@ -68,6 +73,25 @@ class LegCompliance:
                 raise ValueError(f"leg_compliance.stiffness_scale must be in (0, 2], got {s}")
 
 
+EXP1_EFFECTS: tuple[Backlash | FootSlip | LegCompliance, ...] = (
+    Backlash(shift_m=0.0035, jitter_m=0.001, bias=1.0),
+    FootSlip(sigma_m=0.002, max_m=0.01),
+    LegCompliance(stiffness_scale=(1.0, 0.7, 1.0, 0.7, 1.0, 0.7)),
+)
+"""Imperfections calibrated so that an open-loop straight walk drifts like the thesis's EXP-1
+(7 m: odometry 0.51 m = 7.3 %, dead reckoning 0.30 m = 4.3 %, veering to one side):
+
+- backlash: 3.5 mm ± 1 mm sideways slide to the left at every tripod lift (≈ 52 lifts in 7 m
+  with the free gait's 0.135 m per transfer) with the roll kick slide / K_d (K_d = 1.37 m/rad,
+  eq. 6.8): ≈ 0.2 m of the drift;
+- foot slip: σ = 2 mm at each touchdown (zero mean: a random walk of a few mm, no veer);
+- leg compliance: the right legs' servos 30 % softer (a worn side): the body turns left by
+  ≈ 2° over 7 m, which adds ≈ 0.1 m.
+
+Measured (``tests/mujoco/test_mujoco_walking.py``, docs/mujoco.md): after 7 m the body is
+0.26–0.47 m (3.7–6.7 %, seeds 1–3) to the left of its line, turned left 2–3°."""
+
+
 @dataclass(frozen=True)
 class MujocoParams:
     """Settings of the MuJoCo world (the robot's own tuning is ``sim.mjcf.ModelParams``).
@@ -78,13 +102,13 @@ class MujocoParams:
     - ``ground_solref``: (time constant [s], damping ratio) of the foot–ground contact; a larger
       time constant = softer ground that the feet sink into.
     - ``contact_threshold_n`` [N]: normal force above which a foot switch reads contact.
-    - ``hfield_resolution_m`` [m]: grid step of the rough-terrain height field;
+    - ``hfield_resolution_m`` [m]: largest grid step of the rough-terrain height field;
+      ``hfield_tolerance_m`` [m]: largest bilinear interpolation error allowed (the step is
+      chosen from the surface's curvature, ``hfield_step``);
       ``terrain_margin_m`` [m]: how far the height field extends beyond the field polygon
       and the start.
     - ``obstacle_height_m`` [m]: height of the obstacle prisms.
     - ``slide_ramp_s`` [s]: duration over which a backlash slide takes place.
-    - ``slip_duration_s`` [s], ``slip_friction``: how long and at which friction a slipping
-      foot slides to its offset.
     - ``settle_s`` [s]: physics time run before t = 0 so the robot starts at rest on its feet.
     - ``lift_clearance_m`` [m]: a foot counts as lifted (and its next contact as a new
       touchdown) once it is this far above the ground; contact flicker at impact is not a
@@ -95,12 +119,11 @@ class MujocoParams:
     friction: float = 0.9
     ground_solref: tuple[float, float] = (0.01, 1.0)
     contact_threshold_n: float = 5.0
-    hfield_resolution_m: float = 0.02
+    hfield_resolution_m: float = 0.04
+    hfield_tolerance_m: float = 0.0005
     terrain_margin_m: float = 3.0
     obstacle_height_m: float = 0.4
     slide_ramp_s: float = 0.04
-    slip_duration_s: float = 0.1
-    slip_friction: float = 0.02
     settle_s: float = 0.3
     lift_clearance_m: float = 0.005
 
@@ -119,17 +142,17 @@ class MujocoParams:
             raise ValueError(
                 f"hfield_resolution_m must be in [0.005, 0.2], got {self.hfield_resolution_m}"
             )
+        if not 0 < self.hfield_tolerance_m <= 0.01:
+            raise ValueError(
+                f"hfield_tolerance_m must be in (0, 0.01], got {self.hfield_tolerance_m}"
+            )
         if not self.terrain_margin_m > 0:
             raise ValueError(f"terrain_margin_m must be > 0, got {self.terrain_margin_m}")
         if not self.obstacle_height_m > 0:
             raise ValueError(f"obstacle_height_m must be > 0, got {self.obstacle_height_m}")
-        for name in ("slide_ramp_s", "slip_duration_s", "settle_s", "lift_clearance_m"):
+        for name in ("slide_ramp_s", "settle_s", "lift_clearance_m"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if not 0 < self.slip_friction < self.friction:
-            raise ValueError(
-                f"slip_friction must be in (0, friction={self.friction}), got {self.slip_friction}"
-            )
 
 
 def euler_zyx(r: np.ndarray) -> tuple[float, float, float]:
@@ -140,6 +163,16 @@ def euler_zyx(r: np.ndarray) -> tuple[float, float, float]:
 
 def _quat_from_yaw(yaw: float) -> np.ndarray:
     return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def hfield_step(amplitude_m: float, wavelength_m: float, params: MujocoParams) -> float:
+    """Grid step [m] of the rough-terrain height field: the bilinear error of a sum of waves of
+    amplitude A whose shortest wavelength is 0.6 λ (``sim.world.Terrain``) is at most
+    A k² h² / 8 with k = 2π / (0.6 λ); solve for the tolerance, cap at the largest step, never
+    below 5 mm."""
+    k = 2 * np.pi / (0.6 * wavelength_m)
+    h = np.sqrt(8 * params.hfield_tolerance_m / max(amplitude_m, 1e-9)) / k
+    return float(np.clip(h, 0.005, params.hfield_resolution_m))
 
 
 def _world_bounds(world: World, start_xy: np.ndarray, margin: float) -> tuple[float, ...]:
@@ -188,7 +221,7 @@ def scene_for_world(
     data = None
     if spec.type == "rough" and spec.amplitude_m > 0:
         x0, y0, x1, y1 = _world_bounds(world, start_xy, params.terrain_margin_m)
-        res = params.hfield_resolution_m
+        res = hfield_step(spec.amplitude_m, spec.wavelength_m, params)
         ncol = int(np.ceil((x1 - x0) / res)) + 1
         nrow = int(np.ceil((y1 - y0) / res)) + 1
         xs = x0 + res * np.arange(ncol)
@@ -251,8 +284,8 @@ class MujocoBackend:
       ground under ``robot.nominal_feet()`` and the hip plane ``robot.standing_height`` above
       the mean foot height, then settles for ``params.settle_s`` before t = 0.
     - ``effects``: ``Backlash``, ``FootSlip`` (``sim.effects``) and ``LegCompliance``.
-    - ``sensors``: a ``sim.sensors.SensorSuite`` (``sample(t, pose, q)``) or None (exact
-      encoders, inclinometer = true roll/pitch, no compass/DGPS).
+    - ``sensors``: a ``sim.sensors.SensorSuite`` (``measure(t, pose, q)`` at every read) or
+      None (exact encoders, inclinometer = true roll/pitch, no compass/DGPS).
     - ``seed``: seeds the effects' random draws (MuJoCo itself is deterministic).
     - ``params``: ``MujocoParams``.
     """
@@ -328,7 +361,6 @@ class MujocoBackend:
         self._q_cmd = q.copy()
         self._encoder_offset = np.zeros((6, 3))
         self._slip_body = np.zeros((6, 3))
-        self._slip_until = np.full(6, -np.inf)
         self._yield_leg = -1
         self._yield_dz = 0.0
         self._apply_ctrl()
@@ -353,10 +385,7 @@ class MujocoBackend:
         compass = None
         incl: tuple[float, float] | None = (pose.roll, pose.pitch)
         nmea: tuple[str, ...] = ()
-        if self.sensors is not None:
-            s = self.sensors.sample(self.t, pose, q)
-            compass, incl, nmea, q = s.compass_v, s.inclinometer, tuple(s.nmea), s.joint_angles
-        extras = {
+        extras: dict[str, Any] = {
             "touchdowns": tuple(self._touchdowns),
             "gait_state": self._state,
             "backlash_slides": tuple(self._slides),
@@ -364,6 +393,10 @@ class MujocoBackend:
             "contact_force": self._touch_forces(),
             "com": self.data.subtree_com[self._root].copy(),
         }
+        if self.sensors is not None:
+            s = self.sensors.measure(self.t, pose, q)
+            compass, incl, nmea, q = s.compass_v, s.inclinometer, tuple(s.nmea), s.joint_angles
+            extras["dgps_truth"] = s.dgps_truth
         self._touchdowns.clear()
         self._slides.clear()
         self._slips.clear()
@@ -394,18 +427,23 @@ class MujocoBackend:
             raise ValueError(f"dt must be > 0, got {dt}")
         n = max(1, int(round(dt / self.dt_physics)))
         m, d = self.model, self.data
-        slipping = bool(np.isfinite(self._slip_until).any())
-        if self._ramp_left == 0 and not slipping:
+        watch = bool(self._slip) and bool(self._airborne.any())
+        if self._ramp_left == 0 and not watch:
             mujoco.mj_step(m, d, nstep=n)
         else:
+            # Step by step: a backlash slide is under way, or a foot in the air may touch down
+            # and slip at the first step of contact.
+            thr = self.params.contact_threshold_n
             for _ in range(n):
                 if self._ramp_left > 0:
                     d.qpos[:3] += self._ramp_step
                     self._ramp_left -= 1
-                if slipping:
-                    self._end_slips()
-                    slipping = bool(np.isfinite(self._slip_until).any())
                 mujoco.mj_step(m, d)
+                if watch:
+                    down = np.flatnonzero(self._airborne & (d.sensordata[self._touch_adr] > thr))
+                    for leg in down:
+                        self._touch_down(int(leg))
+                    watch = bool(self._airborne.any())
         self._after_step()
 
     def close(self) -> None:
@@ -474,10 +512,7 @@ class MujocoBackend:
         self._airborne |= lifted
         self._slip_body[lifted] = 0.0
         for leg in np.flatnonzero(contact & self._airborne):
-            self._airborne[leg] = False
-            self._touchdowns.append((int(leg), *map(float, feet[leg])))
-            for slip in self._slip:
-                self._start_slip(int(leg), slip.offset(self._rng))
+            self._touch_down(int(leg))
         self._contact = contact
         state = gait_state(contact)
         if state != self._state:
@@ -485,21 +520,31 @@ class MujocoBackend:
             self._apply_backlash(state)
         self._apply_ctrl()
 
-    def _start_slip(self, leg: int, offset_xy: np.ndarray) -> None:
-        """Slide foot ``leg`` by ``offset_xy`` (2,) [m, world] on the ground."""
+    def _touch_down(self, leg: int) -> None:
+        """Record the touchdown of ``leg`` at its true foot point, then let it slip."""
+        self._airborne[leg] = False
+        foot = self.truth_feet()[leg]
+        self._touchdowns.append((leg, *map(float, foot)))
+        for slip in self._slip:
+            self._slip_foot(leg, slip.offset(self._rng))
+
+    def _slip_foot(self, leg: int, offset_xy: np.ndarray) -> None:
+        """Displace foot ``leg`` by ``offset_xy`` (2,) [m, world] along the ground: its joint
+        angles jump to the IK of the displaced foot, and its targets keep the offset."""
         if not np.any(offset_xy):
             return
-        r = self.data.xmat[self._root].reshape(3, 3)
-        self._slip_body[leg] += np.array([offset_xy[0], offset_xy[1], 0.0]) @ r
-        self._slip_until[leg] = self.data.time + self.params.slip_duration_s
-        self.model.geom_friction[self._foot_geoms[leg], 0] = self.params.slip_friction
+        d = self.data
+        r = d.xmat[self._root].reshape(3, 3)
+        off_body = np.array([offset_xy[0], offset_xy[1], 0.0]) @ r
+        adr = self._qadr.reshape(6, 3)[leg]
+        q = d.qpos[self._qadr].reshape(6, 3).copy()
+        feet = self.robot.forward_kinematics(q)
+        feet[leg] += off_body
+        q_new, _ = self.robot.inverse_kinematics(feet)
+        d.qpos[adr] = q_new[leg]
+        self._slip_body[leg] += off_body
         self._slips.append((self.t, leg, float(offset_xy[0]), float(offset_xy[1])))
-
-    def _end_slips(self) -> None:
-        done = np.flatnonzero(self._slip_until <= self.data.time)
-        if len(done):
-            self.model.geom_friction[self._foot_geoms[done], 0] = self.params.friction
-            self._slip_until[done] = -np.inf
+        self._apply_ctrl()
 
     def _apply_backlash(self, state: str) -> None:
         """A tripod just lifted (or all feet are down again): slide and yield (module doc)."""

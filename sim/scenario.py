@@ -267,7 +267,8 @@ def parse_scenario(d: Any) -> Scenario:
                 raise _err(f"{key}.{k}", "missing (required)")
         mines.append(Mine(_num(m, "x", key, None), _num(m, "y", key, None),
                           _num(m, "depth_m", key, 0.05, 0.0, 1.0),
-                          _num(m, "metal_g", key, 1.0, 0.0, 1e5)))
+                          _num(m, "metal_g", key, 1.0, 0.0, 1e5),
+                          _num(m, "radius_m", key, 0.04, 0.0, 1.0, lo_open=True)))
     kw["mines"] = tuple(mines)
     clutter = []
     for i, c in enumerate(_list(d, "clutter")):
@@ -277,7 +278,9 @@ def parse_scenario(d: Any) -> Scenario:
             if k not in c:
                 raise _err(f"{key}.{k}", "missing (required)")
         clutter.append(Clutter(_num(c, "x", key, None), _num(c, "y", key, None),
-                               _num(c, "metal_g", key, 0.5, 0.0, 1e5)))
+                               _num(c, "metal_g", key, 0.5, 0.0, 1e5),
+                               _num(c, "depth_m", key, 0.02, 0.0, 1.0),
+                               _num(c, "radius_m", key, 0.01, 0.0, 1.0, lo_open=True)))
     kw["clutter"] = tuple(clutter)
     obstacles = []
     for i, o in enumerate(_list(d, "obstacles")):

@@ -340,7 +340,8 @@ class SensorSuite:
         self.config.validate()
         self.datum = datum
         self.rng = np.random.default_rng(seed)
-        self._next_fix_t: float | None = None
+        self._next_epoch: int | None = None
+        """Index n of the next DGPS epoch, at n / rate_hz [s] (integer: no drift)."""
 
     def quantize_joints(self, q: np.ndarray) -> np.ndarray:
         """Encoder reading (6, 3) [rad] of true joint angles ``q``."""
@@ -376,16 +377,16 @@ class SensorSuite:
         """GGA sentences for every DGPS epoch in (previous call, t]."""
         c = self.config.dgps
         period = 1.0 / c.rate_hz
-        if self._next_fix_t is None:
-            self._next_fix_t = np.ceil(t / period - 1e-9) * period
+        if self._next_epoch is None:
+            self._next_epoch = int(np.ceil(t / period - 1e-9))
         out: list[str] = []
         info: list[tuple[float, float, float, bool]] = []
         ox, oy = c.antenna_offset_m
         cy, sy = np.cos(truth.yaw), np.sin(truth.yaw)
         ax, ay = truth.x + cy * ox - sy * oy, truth.y + sy * ox + cy * oy
-        while self._next_fix_t <= t + 1e-9:
-            te = float(self._next_fix_t)
-            self._next_fix_t = te + period
+        while self._next_epoch * period <= t + 1e-9:
+            te = self._next_epoch * period
+            self._next_epoch += 1
             utc = c.utc_start_s + te
             if c.in_outage(te):
                 if c.outage_output == "no_fix":

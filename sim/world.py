@@ -129,22 +129,25 @@ class ForbiddenZone:
 @dataclass(frozen=True)
 class Mine:
     """A buried mine, known only to the simulator: position [m, world], burial depth [m],
-    metal content [g] (read by the detector of a later issue)."""
+    metal content [g], horizontal radius [m] (read by the detector of a later issue)."""
 
     x: float
     y: float
     depth_m: float = 0.05
     metal_g: float = 1.0
+    radius_m: float = 0.04
 
 
 @dataclass(frozen=True)
 class Clutter:
     """Metal clutter on or in the ground (false alarms for the detector): position [m],
-    metal content [g]."""
+    metal content [g], depth [m], horizontal radius [m]."""
 
     x: float
     y: float
     metal_g: float = 0.5
+    depth_m: float = 0.02
+    radius_m: float = 0.01
 
 
 @dataclass(frozen=True)

@@ -8,13 +8,18 @@ produced by ``db.export`` and downloaded through the browser.
 
 from __future__ import annotations
 
+import tempfile
 import threading
+import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import viser
 
+from db.store import AlarmIn
+from db.store import AlarmRow as AlarmStored
 from operator_ui.link import LinkError
 from operator_ui.scene import ALARM_STATUSES
 from protocol import messages as m
@@ -62,8 +67,10 @@ class AlarmsPanel:
         self.note = gui.add_text("Note", "")
         self.set_status = gui.add_button("Set status")
         self.history = gui.add_markdown("")
-        self.export = gui.add_button_group("Export", EXPORT_FORMATS)
+        self.export = gui.add_button_group("Export", EXPORT_FORMATS[:3])
+        self.export2 = gui.add_button_group("Export ", EXPORT_FORMATS[3:])
         self._labels: dict[str, str] = {}
+        self._field_ids: dict[str, int] = {}
 
         for h in (self.f_field, self.f_mission, self.f_status):
             h.on_update(lambda _: self._mark_dirty())
@@ -84,44 +91,48 @@ class AlarmsPanel:
         def _(_: viser.GuiEvent) -> None:
             self.apply_status()
 
-        @self.export.on_click
-        def _(ev: viser.GuiEvent) -> None:
-            self.export_to(ev.client, str(ev.target.value))
+        for group in (self.export, self.export2):
+            group.on_click(lambda ev: self.export_to(ev.client, str(ev.target.value)))
 
         self.load_from_db()
 
     # ------------------------------------------------------------------ data in
     def load_from_db(self) -> None:
-        rows = {a.id: self._row(a) for a in self.station.db.list_alarms()}
+        rows = {a.id: self._row(a) for a in self.station.db.run(lambda s: s.alarms())}
         with self._lock:
             self.rows = rows
         self._mark_dirty()
 
-    def _row(self, a: object) -> AlarmRow:
-        return AlarmRow(a.id, a.robot_id, a.mission_id, getattr(a, "field_id", None),  # type: ignore[attr-defined]
-                        a.x, a.y, a.sigma_m, a.status, a.t)  # type: ignore[attr-defined]
+    @staticmethod
+    def _row(a: AlarmStored) -> AlarmRow:
+        return AlarmRow(a.id, a.robot_id, a.mission_id, a.field_id, a.x, a.y, a.sigma_m,
+                        str(a.status.value if hasattr(a.status, "value") else a.status), a.t)
 
     def ingest(self, rid: str, alarms: list[m.Alarm]) -> int:
-        """Store alarms (idempotent by id) and show them; returns how many were new."""
-        new = 0
-        for a in alarms:
-            if self.station.db.add_alarm(a, field_id=self._field_of(a)):
-                new += 1
-            stored = self.station.db.get_alarm(a.id)
-            with self._lock:
-                self.rows[a.id] = self._row(stored)
-        if alarms:
-            self._mark_dirty()
+        """Store alarms (idempotent by id, ``db``) and show them; returns how many were new.
+        An alarm the database refuses is reported as an error and not shown."""
+        if not alarms:
+            return 0
+        try:
+            batch = [AlarmIn.from_message(a) for a in alarms]
+            new = self.station.db.run(lambda s: s.insert_alarms(batch))
+        except ValueError as e:
+            self.station.link.stats.errors += 1
+            self.station.link.stats.last_error = f"alarm from {rid}: {e}"
+            return 0
+        ids = [a.id for a in alarms]
+        stored = self.station.db.run(lambda s: [s.alarm(i) for i in ids])
+        with self._lock:
+            for a in stored:
+                self.rows[a.id] = self._row(a)
+        self._mark_dirty()
         return new
 
-    def _field_of(self, a: m.Alarm) -> int | None:
-        fields = self.station.panels.fields if hasattr(self.station, "panels") else None
-        return fields.draft.field_id if fields is not None else None
-
     def replay(self, rid: str) -> int:
-        """Ask robot ``rid`` for every alarm after the last one stored; returns how many."""
+        """Ask robot ``rid`` for every alarm after the last one stored (DESIGN "Alarms are
+        never lost"); returns how many were new."""
         total = 0
-        since = self.station.db.last_alarm_seq(rid)
+        since = self.station.db.run(lambda s: s.last_seq(rid))
         while True:
             try:
                 rep = self.station.link.call(rid, "alarms", m.AlarmsRequest(
@@ -144,7 +155,8 @@ class AlarmsPanel:
             rows = list(self.rows.values())
         f, mi, s = self.f_field.value, self.f_mission.value, self.f_status.value
         if f != ANY:
-            rows = [r for r in rows if str(r.field_id) == f.split("#")[-1]]
+            fid = self._field_ids.get(f)
+            rows = [r for r in rows if r.field_id == fid]
         if mi != ANY:
             rows = [r for r in rows if r.mission_id == mi]
         if s != ANY:
@@ -152,16 +164,20 @@ class AlarmsPanel:
         return sorted(rows, key=lambda r: (r.robot_id, r.t))
 
     def apply_status(self) -> bool:
+        """Record the chosen status with its note (``db`` keeps the history with time)."""
         aid = self._labels.get(self.pick.value)
         if aid is None:
             self.history.content = "Select an alarm first."
             return False
+        status, note = str(self.new_status.value), str(self.note.value)
+        author = self.station.station_id
         try:
-            self.station.db.set_alarm_status(aid, self.new_status.value, self.note.value)
-        except ValueError as e:
+            self.station.db.run(lambda s: s.set_status(aid, status, t=time.time(), note=note,
+                                                       author=author))
+        except (ValueError, KeyError) as e:
             self.history.content = f"**Not changed:** {e}"
             return False
-        stored = self.station.db.get_alarm(aid)
+        stored = self.station.db.run(lambda s: s.alarm(aid))
         with self._lock:
             self.rows[aid] = self._row(stored)
         self.note.value = ""
@@ -174,28 +190,44 @@ class AlarmsPanel:
         if aid is None:
             self.history.content = ""
             return
-        hist = self.station.db.alarm_history(aid)
+        hist = self.station.db.run(lambda s: s.status_history(aid))
         row = self.rows.get(aid)
-        head = (f"**{aid}** at ({row.x:.3f}, {row.y:.3f}) m ± {row.sigma_m * 1e3:.0f} mm, "
-                f"{row.status}" if row else aid)
-        lines = [head] + [f"- {h.time} → {h.status}: {h.note}" for h in hist]
+        head = (f"**{aid}** at ({row.x:.3f}, {row.y:.3f}) m ± {row.sigma_m * 1e3:.0f} mm"
+                if row else aid)
+        lines = [head] + [
+            f"- {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(h.t))} UTC → "
+            f"**{h.status.value}** {h.note}" for h in hist
+        ]
         self.history.content = "  \n".join(lines)
 
     # ------------------------------------------------------------------ export
-    def export_to(self, client: viser.ClientHandle | None, fmt: str) -> None:
-        from db import export
+    def export_to(self, client: viser.ClientHandle | None, fmt: str) -> bytes | None:
+        """Export the filtered field's alarm map (``db.export``) and send it to ``client``'s
+        browser as a download. Returns the bytes sent."""
+        from db.export import export_field
 
-        if client is None:
-            return
-        rows = self.filtered()
-        ids = [r.id for r in rows]
-        try:
-            name, data = export.export_alarms(self.station.db, fmt.lower(), alarm_ids=ids)
-        except ValueError as e:
-            self.station.panels.say(f"**Export failed:** {e}")
-            return
-        client.send_file_download(name, data, save_immediately=True)
-        self.station.panels.say(f"Exported {len(ids)} alarms as {fmt} ({name}).")
+        field = self._filter_field() or self.station.panels.fields.field_name
+        if field is None:
+            self.station.panels.say("**Export:** choose a saved field (filter or Fields tab).")
+            return None
+        ext = fmt.lower()
+        with tempfile.TemporaryDirectory() as tmp:
+            out = str(Path(tmp) / f"alarms.{ext}")
+            try:
+                n = self.station.db.run(lambda s: export_field(s, field, ext, out))
+            except (ValueError, KeyError) as e:
+                self.station.panels.say(f"**Export failed:** {e}")
+                return None
+            data = Path(out).read_bytes()
+        name = f"{field.replace(' ', '_')}_alarms.{ext}"
+        if client is not None:
+            client.send_file_download(name, data, save_immediately=True)
+        self.station.panels.say(f"Exported {n} alarms of {field} as {fmt} ({name}).")
+        return data
+
+    def _filter_field(self) -> str | None:
+        v = self.f_field.value
+        return None if v == ANY else v
 
     # ------------------------------------------------------------------ refresh
     def refresh(self) -> None:
@@ -204,9 +236,9 @@ class AlarmsPanel:
         self._dirty = False
         with self._lock:
             rows = list(self.rows.values())
-        fields = sorted({r.field_id for r in rows if r.field_id is not None})
+        self._field_ids = {f.name: f.id for f in self.station.db.run(lambda s: s.fields())}
         missions = sorted({r.mission_id for r in rows if r.mission_id})
-        self.f_field.options = (ANY, *[f"field #{f}" for f in fields])
+        self.f_field.options = (ANY, *self._field_ids)
         self.f_mission.options = (ANY, *missions)
         shown = self.filtered()
         if rows:

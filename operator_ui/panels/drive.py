@@ -27,7 +27,7 @@ class DrivePanel:
         self.mode = gui.add_dropdown("Gait", ("crab", "circular", "spin"), initial_value="crab")
         self.crab = gui.add_slider("Crab angle [deg]", -180, 180, 5, 0,
                                    hint="Direction of motion relative to the body x axis, CCW")
-        self.speed = gui.add_slider("Speed [m/s]", 0.0, p.max_speed, 0.005, 0.05)
+        self.speed = gui.add_slider("Drive speed [m/s]", 0.0, p.max_speed, 0.005, 0.05)
         self.yaw = gui.add_slider("Yaw rate [deg/s]", -round(math.degrees(p.max_yaw_rate)),
                                   round(math.degrees(p.max_yaw_rate)), 1, 0)
         self.hold = gui.add_checkbox(

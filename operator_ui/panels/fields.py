@@ -39,6 +39,27 @@ def ground_hit(origin: tuple[float, float, float], direction: tuple[float, float
     return float(p[0]), float(p[1])
 
 
+def parse_vertex_text(text: str) -> list[tuple[float, float]]:
+    """Vertices typed one per line as ``a, b`` (or ``a b``; ``;`` also separates lines).
+    Blank lines are skipped; ``ValueError`` names the first line that is not two finite
+    numbers."""
+    out: list[tuple[float, float]] = []
+    for i, line in enumerate(text.replace(";", "\n").splitlines(), start=1):
+        parts = line.replace(",", " ").split()
+        if not parts:
+            continue
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            a, b = float(parts[0]), float(parts[1])
+            if not (np.isfinite(a) and np.isfinite(b)):
+                raise ValueError
+        except ValueError:
+            raise ValueError(f"line {i} {line.strip()!r} is not two numbers 'a, b'") from None
+        out.append((a, b))
+    return out
+
+
 @dataclass
 class FieldDraft:
     """The field being edited (local metres)."""
@@ -48,6 +69,8 @@ class FieldDraft:
     nogo: list[list[tuple[float, float]]] = field(default_factory=list)
     editing: str = "boundary"
     """``boundary`` or ``nogo`` (vertices go to the last no-go polygon)."""
+    name: str | None = None
+    """Name of the stored field this draft was loaded from (None = not saved yet)."""
 
     def target(self) -> list[tuple[float, float]]:
         if self.editing == "nogo":
@@ -81,6 +104,9 @@ class FieldsPanel:
             self.vx = gui.add_number("X / lat", 0.0, step=0.001)
             self.vy = gui.add_number("Y / lon", 0.0, step=0.001)
             self.add_vertex = gui.add_button("Add vertex", icon=viser.Icon.PLUS)
+            self.vertex_text = gui.add_text("Vertex list", "", multiline=True,
+                                            hint="One vertex per line: x, y (or lat, lon)")
+            self.add_list = gui.add_button("Add listed vertices")
             bg = gui.add_button_group("Edit", ("Undo", "Clear", "New no-go"))
             self.pick = gui.add_checkbox("Pick on ground", False,
                                          hint="Click the ground in the 3D view to add vertices")
@@ -106,6 +132,10 @@ class FieldsPanel:
         @self.add_vertex.on_click
         def _(_: viser.GuiEvent) -> None:
             self.add_typed_vertex()
+
+        @self.add_list.on_click
+        def _(_: viser.GuiEvent) -> None:
+            self.add_typed_list(self.vertex_text.value)
 
         @bg.on_click
         def _(ev: viser.GuiEvent) -> None:
@@ -163,18 +193,34 @@ class FieldsPanel:
 
     # ------------------------------------------------------------------ vertex entry
     def add_typed_vertex(self) -> None:
-        a, b = float(self.vx.value), float(self.vy.value)
-        if self.coords.value.startswith("lat"):
-            try:
-                if not (-90 <= a <= 90 and -180 <= b <= 180):
-                    raise ValueError(f"lat {a} / lon {b} out of range")
-                x, y = self.datum().latlon_to_local(a, b)
-            except ValueError as e:
-                self.status.content = f"**Vertex refused:** {e}"
-                return
-        else:
-            x, y = a, b
-        self.add_point(float(x), float(y))
+        try:
+            x, y = self._to_local(float(self.vx.value), float(self.vy.value))
+        except ValueError as e:
+            self.status.content = f"**Vertex refused:** {e}"
+            return
+        self.add_point(x, y)
+
+    def _to_local(self, a: float, b: float) -> tuple[float, float]:
+        """Typed coordinates → local metres (lat/lon converted with the form's datum)."""
+        if not self.coords.value.startswith("lat"):
+            return a, b
+        if not (-90 <= a <= 90 and -180 <= b <= 180):
+            raise ValueError(f"lat {a} / lon {b} out of range")
+        x, y = self.datum().latlon_to_local(a, b)
+        return float(x), float(y)
+
+    def add_typed_list(self, text: str) -> bool:
+        """Append every vertex of the typed list (all or none: a bad line adds nothing)."""
+        try:
+            pts = [self._to_local(a, b) for a, b in parse_vertex_text(text)]
+        except ValueError as e:
+            self.status.content = f"**Vertices refused:** {e}"
+            return False
+        with self._lock:
+            self.draft.target().extend((round(x, 4), round(y, 4)) for x, y in pts)
+        self._redraw()
+        self.status.content = f"Added {len(pts)} vertices."
+        return True
 
     def add_point(self, x: float, y: float) -> None:
         with self._lock:
@@ -212,100 +258,126 @@ class FieldsPanel:
 
     # ------------------------------------------------------------------ import
     def import_text(self, text: str, source: str) -> bool:
-        """Parse GeoJSON or KML into the draft; on error show it and change nothing."""
+        """Parse GeoJSON or KML (WGS84) into the draft, in local metres of the form's datum.
+        On any error show it and change nothing (neither the draft nor the database)."""
         from db.imports import parse_geojson_field, parse_kml_field
 
         try:
             datum = self.datum()
-            stripped = text.lstrip()
-            if stripped.startswith("<"):
-                parsed = parse_kml_field(text, datum)
-            else:
-                parsed = parse_geojson_field(text, datum)
+            if not text.strip():
+                raise ValueError("the text is empty")
+            parse = parse_kml_field if text.lstrip().startswith("<") else parse_geojson_field
+            geo = parse(text)
+
+            def local(ring: tuple[tuple[float, float], ...]) -> list[tuple[float, float]]:
+                lon, lat = zip(*ring, strict=True)
+                x, y = datum.latlon_to_local(list(lat), list(lon))
+                return [(round(float(a), 4), round(float(b), 4)) for a, b in zip(x, y,
+                                                                               strict=True)]
+
+            boundary = local(geo.boundary)
+            nogo = [local(r) for r in geo.no_go]
         except ValueError as e:
             self.status.content = f"**Import failed ({source}):** {e}  \nNothing was changed."
             return False
         with self._lock:
-            self.draft.boundary = [tuple(map(float, p)) for p in parsed.boundary]
-            self.draft.nogo = [[tuple(map(float, p)) for p in poly] for poly in parsed.nogo]
+            self.draft.boundary = boundary
+            self.draft.nogo = nogo
             self.draft.editing = "boundary"
-        if getattr(parsed, "name", None) and not self.name.value:
-            self.name.value = parsed.name
+        if geo.name and not self.name.value:
+            self.name.value = geo.name
         self.editing.value = "boundary"
         self._redraw()
-        self.status.content = (f"Imported {len(parsed.boundary)} boundary vertices and "
-                               f"{len(parsed.nogo)} no-go polygons from {source}; "
+        self.status.content = (f"Imported {len(boundary)} boundary vertices and "
+                               f"{len(nogo)} no-go polygons from {source}; "
                                "press **Save field** to store it.")
         return True
 
     # ------------------------------------------------------------------ database
     def reload_list(self) -> None:
-        fields = self.station.db.list_fields()
-        self._ids = {f"{f.name} (#{f.id})": f.id for f in fields}
-        self.select.options = (NEW_FIELD, *self._ids)
+        fields = self.station.db.run(lambda s: s.fields())
+        self._names = [f.name for f in fields]
+        self.select.options = (NEW_FIELD, *self._names)
+
+    @property
+    def field_name(self) -> str | None:
+        """Name of the saved field being shown, or None for a new, unsaved one."""
+        with self._lock:
+            return self.draft.name
 
     def load_selected(self) -> None:
-        fid = self._ids.get(self.select.value)
-        if fid is None:
+        name = self.select.value
+        if name == NEW_FIELD or name not in self._names:
             with self._lock:
                 self.draft = FieldDraft()
             for h in (self.name, self.country, self.region, self.notes):
                 h.value = ""
             self._redraw()
             return
-        f = self.station.db.get_field(fid)
+        f = self.station.db.run(lambda s: s.field(name))
         with self._lock:
-            self.draft = FieldDraft(fid, [tuple(p) for p in f.boundary],
-                                    [[tuple(p) for p in poly] for poly in f.nogo])
-        self.name.value, self.country.value = f.name, f.country
-        self.region.value, self.notes.value = f.region, f.notes
+            self.draft = FieldDraft(f.id, [tuple(p) for p in f.boundary],
+                                    [[tuple(p) for p in poly] for poly in f.no_go], name=f.name)
+        self.name.value, self.country.value = f.name, f.country or ""
+        self.region.value, self.notes.value = f.region or "", f.notes
         self.epsg.value = f.datum.epsg
         self.easting.value, self.northing.value = f.datum.easting, f.datum.northing
         self.editing.value = "boundary"
         self._redraw()
         self.station.scene.reset_swept(np.array(f.boundary))
 
-    def save(self) -> int | None:
-        from db.store import FieldRecord
-
+    def save(self) -> str | None:
+        """Store the draft as a new field (``db`` validates everything first; a refused
+        field changes nothing). Returns its name, or None with the reason shown."""
         with self._lock:
             d = self.draft
             boundary, nogo = list(d.boundary), [list(p) for p in d.nogo if len(p) >= 3]
-            fid = d.field_id
+            existing = d.name
+        name = self.name.value.strip()
+        country = self.country.value.strip() or None
+        region = self.region.value.strip() or None
         try:
-            rec = FieldRecord(
-                id=fid, name=self.name.value.strip(), country=self.country.value.strip(),
-                region=self.region.value.strip(), datum=self.datum(), notes=self.notes.value,
-                boundary=boundary, nogo=nogo,
-            )
-            new_id = self.station.db.save_field(rec)
+            if existing is not None:
+                raise ValueError(
+                    f"field {existing!r} is already stored and the database has no update: "
+                    "save the edit under a new name, then delete the old field")
+            datum = self.datum()
+            f = self.station.db.run(
+                lambda s: s.add_field(name, datum=datum, boundary=boundary, no_go=nogo,
+                                      country=country, region=region, notes=self.notes.value))
         except ValueError as e:
             self.status.content = f"**Not saved:** {e}"
             return None
         with self._lock:
-            self.draft.field_id = new_id
+            self.draft.field_id, self.draft.name = f.id, f.name
         self.reload_list()
-        label = next(k for k, v in self._ids.items() if v == new_id)
-        self.select.value = label
-        self.status.content = f"Saved field **{rec.name}** (#{new_id})."
-        self.station.scene.reset_swept(np.array(boundary) if len(boundary) >= 3 else None)
-        return new_id
+        self.select.value = f.name
+        self.status.content = f"Saved field **{f.name}** (#{f.id}, {len(f.boundary)} vertices)."
+        self.station.scene.reset_swept(np.array(boundary))
+        return f.name
 
     def delete(self) -> None:
-        fid = self._ids.get(self.select.value)
-        if fid is None:
+        name = self.field_name
+        if name is None:
             self.status.content = "Nothing to delete: select a saved field."
             return
-        self.station.db.delete_field(fid)
+        if not self.station.db.run(lambda s: hasattr(s, "delete_field")):
+            self.status.content = "**Not deleted:** the database has no delete for fields yet."
+            return
+        try:
+            self.station.db.run(lambda s: s.delete_field(name))
+        except (ValueError, KeyError) as e:
+            self.status.content = f"**Not deleted:** {e}"
+            return
         self.reload_list()
         self.select.value = NEW_FIELD
-        self.status.content = f"Deleted field #{fid}."
+        self.status.content = f"Deleted field {name}."
 
-    def record_mission(self, mission_id: str, robot_id: str, swath: float, plan: object) -> None:
-        with self._lock:
-            fid = self.draft.field_id
-        self.station.db.add_mission(mission_id, field_id=fid, robot_id=robot_id,
-                                    swath_m=swath)
+    def record_mission(self, mission_id: str, robot_id: str, kind: str, params: dict) -> None:
+        """Log a mission sent to a robot, linked to the field shown (alarms then get it)."""
+        name = self.field_name
+        self.station.db.run(lambda s: s.add_mission(mission_id, robot_id=robot_id, kind=kind,
+                                                    field=name, params=params))
 
     def on_client_connect(self, client: viser.ClientHandle) -> None:
         b, _ = self.current_geometry()

@@ -44,6 +44,16 @@ def split_by_kind(path: CoveragePath) -> tuple[list[np.ndarray], list[np.ndarray
     return sweep, transit
 
 
+def path_points(path: CoveragePath, tol: float = 1e-6) -> list[tuple[float, float]]:
+    """The path's vertices [m] without consecutive repeats closer than ``tol`` [m] (the
+    protocol refuses a zero-length segment)."""
+    out: list[tuple[float, float]] = []
+    for x, y in path.points:
+        if not out or math.hypot(x - out[-1][0], y - out[-1][1]) >= tol:
+            out.append((float(x), float(y)))
+    return out
+
+
 def format_duration(seconds: float) -> str:
     """``h:mm:ss`` (or ``m:ss`` under an hour)."""
     s = int(round(max(seconds, 0.0)))
@@ -64,7 +74,7 @@ class MissionPanel:
         self.margin = gui.add_number("Margin [m]", round(SENSOR_HEAD_SWATH_M / 2, 3), min=0.0,
                                      max=2.5, step=0.025,
                                      hint="Clearance between the body track and the edges")
-        self.speed = gui.add_number("Speed [m/s]", 0.05, min=0.005, max=m.MAX_SPEED_MPS,
+        self.speed = gui.add_number("Mission speed [m/s]", 0.05, min=0.005, max=m.MAX_SPEED_MPS,
                                     step=0.005)
         self.preview_btn = gui.add_button("Preview path", icon=viser.Icon.ROUTE)
         self.summary = gui.add_markdown("No path planned.")
@@ -144,11 +154,17 @@ class MissionPanel:
             self.summary.content = "**Preview a path first.**"
             return False
         self.mission_id = f"m-{secrets.token_hex(4)}"
-        req = m.MissionLoadRequest(
-            mission=m.PathMission(points=[(float(x), float(y)) for x, y in self.plan.points]),
-            speed_mps=float(self.speed.value), mission_id=self.mission_id,
-            station=self.station.station_id,
-        )
+        try:
+            req = m.MissionLoadRequest(
+                mission=m.PathMission(points=path_points(self.plan)),
+                speed_mps=float(self.speed.value), mission_id=self.mission_id,
+                station=self.station.station_id,
+            )
+        except ValueError as e:
+            self.station.panels.say(f"**Cannot send:** {e}")
+            return False
+        # Recorded first: alarms of this mission find their field through it.
+        self._record_mission()
         try:
             rep = self.station.call("mission.load", req)
         except LinkError as e:
@@ -158,7 +174,6 @@ class MissionPanel:
             self.station.panels.say(f"**Robot refused the mission:** "
                                     f"{rep.error.message if rep.error else '?'}")
             return False
-        self._record_mission()
         self.station.panels.say(f"Mission {self.mission_id} loaded on {self.station.selected} "
                                 f"({rep.length_m:.1f} m).")
         fields = self.station.panels.fields
@@ -172,8 +187,12 @@ class MissionPanel:
     def _record_mission(self) -> None:
         fields = self.station.panels.fields
         try:
-            fields.record_mission(self.mission_id or "", self.station.selected or "",
-                                  float(self.swath.value), self.plan)
+            fields.record_mission(
+                self.mission_id or "", self.station.selected or "", "path",
+                {"swath_m": float(self.swath.value), "margin_m": float(self.margin.value),
+                 "angle_deg": math.degrees(self.plan.angle) if self.plan else None,
+                 "speed_mps": float(self.speed.value),
+                 "length_m": self.plan.length if self.plan else None})
         except Exception as e:  # noqa: BLE001 - the mission runs even if the log fails
             self.station.panels.say(f"Mission not recorded in the database: {e}")
 

@@ -19,11 +19,14 @@ def feet_velocity(points: np.ndarray, twist: np.ndarray) -> np.ndarray:
     """Body-frame velocity (..., 3) [m/s] of world-fixed points (..., 3) when the body moves
     with ``twist`` (vx, vy, vz, wx, wy, wz) [m/s, rad/s]: −(v + ω × p) (3.8, last paragraph)."""
     p = np.asarray(points, dtype=float)
-    wx, wy, wz = twist[3], twist[4], twist[5]
+    wx, wy, wz = float(twist[3]), float(twist[4]), float(twist[5])
     x, y, z = p[..., 0], p[..., 1], p[..., 2]
     # ω × p written out: np.cross costs more than the rest of a gait step on (6, 3) arrays.
-    cross = np.stack([wy * z - wz * y, wz * x - wx * z, wx * y - wy * x], axis=-1)
-    return -(twist[:3] + cross)
+    out = np.empty(p.shape)
+    out[..., 0] = -(twist[0] + wy * z - wz * y)
+    out[..., 1] = -(twist[1] + wz * x - wx * z)
+    out[..., 2] = -(twist[2] + wx * y - wy * x)
+    return out
 
 
 def vertical_speed(support: np.ndarray, params: GaitParams, height: float) -> float:
@@ -45,8 +48,9 @@ def inside_volumes(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, z_lo: np.
                    z_hi: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     """True (K,) where the feet (K, 3) lie inside their legs' work volumes (K bounds)."""
     p = np.asarray(points, dtype=float)
-    return (np.all((p[:, :2] >= lo - tol) & (p[:, :2] <= hi + tol), axis=-1)
-            & (p[:, 2] >= z_lo - tol) & (p[:, 2] <= z_hi + tol))
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    return ((x >= lo[:, 0] - tol) & (x <= hi[:, 0] + tol) & (y >= lo[:, 1] - tol)
+            & (y <= hi[:, 1] + tol) & (z >= z_lo - tol) & (z <= z_hi + tol))
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ which set was used. No triple at all: ``index`` is None.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -39,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot_server.gait.params import GaitParams
-from robot_server.gait.stability import tripod_margin, transfer_points
+from robot_server.gait.stability import transfer_points, tripod_margin
 from robot_server.gait.transfer import TIME_CAP, ground_flow, kinematic_time, phase2_time
 
 ForbiddenFn = Callable[[np.ndarray], np.ndarray]
@@ -93,11 +94,121 @@ class FootholdChoice:
     landing: np.ndarray | None = None
 
 
+def _pair_lines(p: np.ndarray, q: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Edge p→q for all pairs (len(p), len(q)): signed distance of the origin to the edge
+    line along its left unit normal (c) and its rate along the unit path direction a (k)."""
+    e = q[None, :, :] - p[:, None, :]
+    length = np.hypot(e[..., 0], e[..., 1])
+    inv = np.where(length > 1e-12, 1.0 / np.where(length > 1e-12, length, 1.0), 0.0)
+    nx, ny = -e[..., 1] * inv, e[..., 0] * inv
+    c = -(nx * p[:, None, 0] + ny * p[:, None, 1])
+    k = nx * a[0] + ny * a[1]
+    return c, k
+
+
+def _path_margins(f: list[np.ndarray], a: np.ndarray, r_e: float, need_l: bool = True,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ME_t, L, ME) over all triples of the candidates ``f`` (three (N_i, 2) arrays) for the
+    path direction ``a`` — ``stability.transfer_points`` and ``tripod_margin`` computed per
+    edge on N² pairs instead of per triple (edge D–C depends on (i, j) only, and so on); the
+    triple's orientation sign and the 1-D max-min of Def. 3.2 are then broadcast to N³."""
+    fd, fc, ft = f
+    c_dc, k_dc = _pair_lines(fd, fc, a)  # (i, j)
+    c_ct, k_ct = _pair_lines(fc, ft, a)  # (j, k)
+    c_td, k_td = _pair_lines(ft, fd, a)  # (k, i)
+
+    def cr(u: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return u[:, None, 0] * w[None, :, 1] - u[:, None, 1] * w[None, :, 0]
+
+    area2 = cr(fd, fc)[:, :, None] + cr(fc, ft)[None, :, :] + cr(ft, fd).T[:, None, :]
+    lo_a, hi_a = float(area2.min()), float(area2.max())
+    # Candidates inside the work volumes all give tripods of one orientation: then the sign
+    # is a scalar and the edge lines stay (N, N) arrays until they meet.
+    sgn = (np.sign(lo_a) if lo_a * hi_a > 0 else np.sign(area2))
+    c = [sgn * c_dc[:, :, None], sgn * c_ct[None, :, :], sgn * c_td.T[:, None, :]]
+    k = [sgn * k_dc[:, :, None], sgn * k_ct[None, :, :], sgn * k_td.T[:, None, :]]
+    me = np.minimum(np.minimum(c[0], c[1]), c[2])
+    margin = np.full(area2.shape, np.inf)
+    ell = np.zeros(area2.shape)
+    eps = 1e-12
+    for e, g in ((0, 1), (1, 2), (2, 0)):
+        ke, kf, ce, cf = k[e], k[g], c[e], c[g]
+        cross = ke * kf < -eps * eps
+        den = np.where(cross, ke - kf, 1.0)
+        # Rising edge at I, falling edge at T: value (k_e c_f − k_f c_e)/D − |k_e k_f| R/|D|.
+        val = (ke * cf - kf * ce) / den - np.abs(ke * kf) * r_e / np.abs(den)
+        better = cross & (val < margin)
+        margin = np.where(better, val, margin)
+        if need_l:
+            k_fall = np.where(ke > 0, kf, ke)
+            s_i = (cf - ce) / den + r_e * k_fall / np.abs(den)
+            ell = np.where(better, s_i, ell)
+    for e in range(3):
+        par = np.abs(k[e]) <= eps
+        margin = np.where(par, np.minimum(margin, c[e]), margin)
+    bad = np.abs(area2) <= 1e-12
+    margin = np.where(bad | ~np.isfinite(margin), -np.inf, margin)
+    me = np.where(bad, -np.inf, me)
+    return margin, np.where(bad, 0.0, ell), me
+
+
 def search_footholds(
-    problem: SearchInput, params: GaitParams, forbidden: ForbiddenFn
+    problem: SearchInput, params: GaitParams, forbidden: ForbiddenFn, prune: bool = True
 ) -> FootholdChoice:
     """Evaluate every candidate triple with numpy (no loop over triples) and return the best
-    (eqs. 3.20–3.26, or the spinning rules). ``forbidden`` is called on (N_i, 3N, 2) arrays."""
+    (eqs. 3.20–3.26, or the spinning rules). ``forbidden`` is called on (N_i, 3N, 2) arrays.
+
+    With ``prune`` a leg's candidates that no valid triple can contain are dropped before the
+    N³ evaluation — exact, so the result is the same: conditions 3 and 4 together need
+    C(F) > R_e + R_3, and C(F) is the minimum over the legs, so every leg's own C must exceed
+    it; condition 6 needs every leg's R_2 < R_e − R_1 − R_3 (R_T2 is their maximum). The
+    spinning rules prune the same way with C_G > ρ_e; the first fallback with C > 0.
+    """
+    if not prune:
+        return _search_all(problem, params, forbidden, (0, 1, 2))
+    v = np.asarray(problem.v, dtype=float)[:2]
+    w = float(problem.omega)
+    speed = float(np.hypot(*v))
+    spin = problem.spin or speed < 1e-9
+    fixed = np.asarray(problem.fixed, bool)
+    cand = [np.asarray(c, dtype=float).reshape(-1, 3) for c in problem.candidates]
+    kin = [kinematic_time(cand[i][:, :2], problem.lo[i], problem.hi[i], v, w, params)
+           for i in range(3)]
+    t2 = [phase2_time(problem.p1[i], cand[i], params) for i in range(3)]
+    t2_max = params.transfer_time - params.t1 - params.t3
+    if spin:
+        rate = abs(w)
+        need = params.transfer_time if rate > 1e-9 else -np.inf  # C_G > ρ_e ⇔ kin > t_e
+        keep0 = [np.ones(len(c), bool) if fixed[i] else
+                 (kin[i] > need) & ((t2[i] < t2_max) | (rate <= 1e-9))
+                 for i, c in enumerate(cand)]
+        keep1 = [np.ones(len(c), bool) for c in cand]
+        stages = ((0, keep0), (1, keep1))
+    else:
+        need = params.transfer_time + params.t3  # (R_e + R_3) / V_CH
+        keep0 = [np.ones(len(c), bool) if fixed[i] else (kin[i] > need) & (t2[i] < t2_max)
+                 for i, c in enumerate(cand)]
+        keep1 = [np.ones(len(c), bool) if fixed[i] else kin[i] > 0 for i, c in enumerate(cand)]
+        keep2 = [np.ones(len(c), bool) for c in cand]
+        stages = ((0, keep0), (1, keep1), (2, keep2))
+    for level, keep in stages:
+        if not all(k.any() for k in keep):
+            continue
+        idx = [np.flatnonzero(k) for k in keep]
+        sub = dataclasses.replace(problem, candidates=tuple(c[i] for c, i in zip(cand, idx,
+                                                                                 strict=True)))
+        ch = _search_all(sub, params, forbidden, (level,))
+        if ch.index is not None:
+            orig = tuple(int(idx[leg][ch.index[leg]]) for leg in range(3))
+            return dataclasses.replace(ch, index=orig, n_valid=ch.n_valid if level == 0 else 0)
+    return FootholdChoice(index=None, level=-1, n_valid=0)
+
+
+def _search_all(
+    problem: SearchInput, params: GaitParams, forbidden: ForbiddenFn, wanted: tuple[int, ...]
+) -> FootholdChoice:
+    """The N³ evaluation behind ``search_footholds``: the best triple of the first non-empty
+    level among ``wanted``."""
     cand = [np.asarray(c, dtype=float).reshape(-1, 3) for c in problem.candidates]
     sizes = [len(c) for c in cand]
     fixed = np.asarray(problem.fixed, bool)
@@ -127,8 +238,8 @@ def search_footholds(
         forb |= f_leg[idx[leg], src]
 
     # Feet at the end of phase 2 (CoG at the origin then); fixed feet drift with the ground.
-    tri = np.empty(shp + (3, 2))
-    for leg in range(3):
+    tri = np.empty(shp + (3, 2) if fixed.any() else (0, 3, 2))
+    for leg in range(3 if fixed.any() else 0):
         if fixed[leg]:
             tri[..., leg, :] = ground_flow(cand[leg][0, :2], v, w, t_t2)
         else:
@@ -143,10 +254,14 @@ def search_footholds(
     kin = np.minimum(np.minimum(kt[0], kt[1]), kt[2])  # [s], min of eq. 3.16
 
     flat_tri = tri.reshape(-1, 3, 2)
+    pairwise = not fixed.any()
     if problem.spin or speed < 1e-9:
         rate = abs(w)
         c_g = rate * kin  # C_G [rad] (eq. 3.27)
-        me = tripod_margin(flat_tri).reshape(shp)
+        if pairwise:
+            me = _path_margins([c[:, :2] for c in cand], np.array([1.0, 0.0]), 0.0)[2]
+        else:
+            me = tripod_margin(flat_tri).reshape(shp)
         if rate > 1e-9:
             rho_e = rate * params.transfer_time
             g3 = c_g > rho_e
@@ -159,28 +274,35 @@ def search_footholds(
         margin, ell, kin_out = me, np.zeros(shp), c_g
     else:
         r_e = speed * params.transfer_time
-        tp = transfer_points(flat_tri, v / speed, r_e)
-        me_t = tp.margin.reshape(shp)
-        ell = tp.L.reshape(shp)
+        if pairwise:
+            me_t, ell, me_static = _path_margins([c[:, :2] for c in cand], v / speed, r_e,
+                                                 need_l=0 in wanted)
+        else:
+            tp = transfer_points(flat_tri, v / speed, r_e)
+            me_t, ell = tp.margin.reshape(shp), tp.L.reshape(shp)
+            me_static = tripod_margin(flat_tri).reshape(shp)
         c_f = speed * kin
-        r_t2 = speed * t_t2
-        r_3 = speed * params.t3
-        r_tot = speed * (params.t1 + t_t2 + params.t3)
         ok1 = ~forb
-        c2 = ell < problem.support_c - r_t2
-        c3 = c_f > ell + r_e
-        c4 = ell > r_3
-        c5 = me_t > params.me_min
-        c6 = r_tot < r_e
-        me_static = tripod_margin(flat_tri).reshape(shp)
-        levels = [ok1 & c2 & c3 & c4 & c5 & c6, ok1 & c5 & (c_f > 0),
-                  ok1 & (me_static > params.me_min)]
+        none = np.zeros(shp, bool)
+        levels = [none, none, none]
+        if 0 in wanted:
+            r_t2 = speed * t_t2
+            c2 = ell < problem.support_c - r_t2
+            c3 = c_f > ell + r_e
+            c4 = ell > speed * params.t3
+            c5 = me_t > params.me_min
+            c6 = speed * (params.t1 + t_t2 + params.t3) < r_e
+            levels[0] = ok1 & c2 & c3 & c4 & c5 & c6
+        if 1 in wanted:
+            levels[1] = ok1 & (me_t > params.me_min) & (c_f > 0)
+        if 2 in wanted:
+            levels[2] = ok1 & (me_static > params.me_min)
         ev = c_f + params.k_ev * me_t
         margin, kin_out = me_t, c_f
 
-    n_valid = int(levels[0].sum())
+    n_valid = int(levels[0].sum()) if 0 in wanted else 0
     for level, mask in enumerate(levels):
-        if not mask.any():
+        if level not in wanted or not mask.any():
             continue
         score = np.where(mask, ev, -np.inf)
         best = int(np.argmax(score))

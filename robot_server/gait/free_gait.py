@@ -66,6 +66,7 @@ class _Transfer:
     reached: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     landed: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     failed: bool = False
+    static: bool = False  # search as if the body stood still (it was stopped mid-phase 2)
     choice: FootholdChoice | None = None
     started: float = 0.0
 
@@ -163,6 +164,8 @@ class FreeGait:
             stop = self._gate(twist, support, dt)
             if stop != StopReason.NONE:
                 twist[[0, 1, 5]] = 0.0
+        if tr is not None and tr.stage == "move" and not np.any(twist[[0, 1, 5]]):
+            self._settle_targets(tr, sensed, events)
         self._vertical_and_level(twist, support, sensed, dt)
 
         # 4. feet
@@ -250,15 +253,15 @@ class FreeGait:
 
     def _forbidden_fn(self, pose: BodyPose):  # noqa: ANN202 - closure
         """Body-frame ground points -> True where a foot must not land: forbidden in the
-        terrain map, or ground out of the legs' vertical reach (3.4, last sentence)."""
+        terrain map, or ground whose height band H_TM ± I_T (eq. 3.8) leaves the legs'
+        vertical reach, with room above it for the phase-2 hover (3.4, last sentence)."""
         unc = max(self.terrain.uncertainty, 0.0)
-        z_lo, z_hi = float(self._z_lo.max()), float(self._z_hi.min())
-        half = self.params.max_descent / 2
+        z_lo, z_hi = float(self._z_lo.max()), float(self._z_hi.min()) - 2 * _Z_MARGIN
 
         def forbidden(pts: np.ndarray) -> np.ndarray:
             w = self._world_xy(pose, np.asarray(pts, float))
             h = self.terrain.height(w) - pose.z
-            return self.terrain.forbidden(w) | (h - unc < z_lo) | (h + half > z_hi)
+            return self.terrain.forbidden(w) | (h - unc < z_lo) | (h + unc > z_hi)
 
         return forbidden
 
@@ -298,7 +301,7 @@ class FreeGait:
             events.append(f"foothold search: no triple meets all conditions; fallback level "
                           f"{choice.level}")
         assert choice.landing is not None
-        for k, leg in enumerate(legs):
+        for k in range(3):
             if tr.landed[k]:
                 continue
             f = cands[k][choice.index[k]]
@@ -306,6 +309,23 @@ class FreeGait:
             tr.reached[k] = False
         tr.choice = choice
         return True
+
+    def _settle_targets(self, tr: _Transfer, sensed: SensedState, events: list[str]) -> None:
+        """The body is held still in phase 2: landing points planned ahead of a work volume
+        (F' = F + a·R_T2, eq. 3.20) will not come within reach. Move them to the nearest
+        reachable ground if that is allowed, else search again for a standing body."""
+        legs = [leg for k, leg in enumerate(tr.legs) if not tr.landed[k]]
+        idx = [k for k in range(3) if not tr.landed[k]]
+        tgt = tr.target[idx]
+        clipped = np.clip(tgt[:, :2], self._lo[legs] + 1e-6, self._hi[legs] - 1e-6)
+        moved = np.any(np.abs(clipped - tgt[:, :2]) > 1e-12, axis=-1)
+        if not moved.any():
+            return
+        if self._forbidden_fn(sensed.pose)(clipped[moved]).any():
+            tr.stage, tr.static = "search", True
+            events.append("phase 2 with the body held: footholds searched again")
+            return
+        tr.target[idx, :2] = clipped
 
     def _advance_transfer(
         self, tr: _Transfer, contact: np.ndarray, sensed: SensedState, v: np.ndarray,
@@ -323,6 +343,8 @@ class FreeGait:
             if (done | tr.landed).all():
                 tr.stage = "search"
         if tr.stage == "search":
+            if tr.static:
+                v, w, spin = np.zeros(2), 0.0, True
             if self._search(tr, sensed, v, w, spin, events):
                 tr.stage = "move"
                 for k, leg in enumerate(legs):

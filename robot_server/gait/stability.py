@@ -42,9 +42,14 @@ def support_polygon(points: np.ndarray) -> np.ndarray:
 def _polygon_halfplanes(hull: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inward unit normals (H, 2) and offsets (H,) so that n·p − c is the signed distance of p
     to each edge line of the CCW ``hull`` (positive inside)."""
-    e = np.roll(hull, -1, axis=0) - hull
-    n = np.stack([-e[:, 1], e[:, 0]], axis=-1) / np.linalg.norm(e, axis=-1, keepdims=True)
-    return n, np.einsum("hi,hi->h", n, hull)
+    e = np.empty_like(hull)
+    e[:-1] = hull[1:] - hull[:-1]
+    e[-1] = hull[0] - hull[-1]
+    length = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2)
+    n = np.empty_like(hull)
+    n[:, 0] = -e[:, 1] / length
+    n[:, 1] = e[:, 0] / length
+    return n, n[:, 0] * hull[:, 0] + n[:, 1] * hull[:, 1]
 
 
 def stability_margin(points: np.ndarray, cog: np.ndarray | None = None) -> float:

@@ -12,11 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
-import numpy as np
-
 from protocol.geo import Datum
 from robot_server.localization.deadreckoning import DeadReckoningConfig, DeadReckoningLocalizer
 from robot_server.localization.ekf import EkfConfig, EkfLocalizer
+from robot_server.localization.heading import CompassCalibration
 from robot_server.localization.odometry import OdometryConfig, OdometryLocalizer, PoseEstimate
 from robot_server.model import SILO6
 from robot_server.port import SensorFrame
@@ -60,10 +59,12 @@ class LocalizationConfig:
     def from_dict(cls, d: dict | None) -> LocalizationConfig:
         """From a scenario's optional ``"localization_config"`` block: ``{"gating": bool,
         "use_qualities": [4], "budget_limit_m": 0.02, "budget_k_sigma": 2,
-        "compass_period_s": 1.0, "use_roll_method": true}``; unknown keys are an error."""
+        "compass_period_s": 1.0, "use_roll_method": true, "compass_calibration": {"sense": -1,
+        "offset": 0.0, "knots": [...], "corrections": [...]}}`` (angles in rad, as written by
+        ``CompassCalibration`` / ``fit_compass_calibration``); unknown keys are an error."""
         d = d or {}
         allowed = {"gating", "use_qualities", "budget_limit_m", "budget_k_sigma",
-                   "compass_period_s", "use_roll_method", "gate_alpha"}
+                   "compass_period_s", "use_roll_method", "gate_alpha", "compass_calibration"}
         unknown = set(d) - allowed
         if unknown:
             raise ValueError(f"localization_config: unknown keys {sorted(unknown)}")
@@ -80,9 +81,30 @@ class LocalizationConfig:
         if "use_roll_method" in d:
             kw["dead_reckoning"] = replace(ekf.dead_reckoning,
                                            use_roll_method=bool(d["use_roll_method"]))
+        if "compass_calibration" in d:
+            dr = kw.get("dead_reckoning", ekf.dead_reckoning)
+            kw["dead_reckoning"] = replace(dr, compass=_calibration_from_dict(
+                d["compass_calibration"]))
         cfg = cls(ekf=replace(ekf, **kw))
         cfg.validate()
         return cfg
+
+
+def _calibration_from_dict(d: object) -> CompassCalibration:
+    if not isinstance(d, dict):
+        raise ValueError(f"localization_config.compass_calibration must be an object, got {d!r}")
+    names = set(CompassCalibration.__dataclass_fields__)
+    unknown = set(d) - names
+    if unknown:
+        raise ValueError(f"localization_config.compass_calibration: unknown keys {sorted(unknown)}")
+    try:
+        kw = {k: (tuple(float(x) for x in v) if k in ("knots", "corrections") else float(v))
+              for k, v in d.items()}
+    except (TypeError, ValueError) as exc:
+        raise ValueError("localization_config.compass_calibration: numbers expected") from exc
+    cal = CompassCalibration(**kw)
+    cal.validate()
+    return cal
 
 
 def make_localizer(
@@ -115,5 +137,4 @@ __all__ = [
     "OdometryConfig",
     "PoseEstimate",
     "make_localizer",
-    "np",
 ]

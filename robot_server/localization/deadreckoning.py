@@ -37,7 +37,7 @@ from robot_server.localization.heading import (
     CompassCalibration,
     HeadingFilter,
     HeadingFilterConfig,
-    wrap_angle,
+    wrap_scalar,
 )
 from robot_server.localization.odometry import (
     DeadReckoningNoise,
@@ -136,8 +136,8 @@ class RollMethod:
         out: tuple[GaitState | None, float] = (None, float("nan"))
         if self.state is not None and state != self.state:
             if not self._decided and self._last_prev is not None and self._head:
-                out = (self.state, self._last_prev - float(np.mean(self._head)))
-            self._last_prev = float(np.mean(self._tail)) if self._tail else None
+                out = (self.state, self._last_prev - sum(self._head) / len(self._head))
+            self._last_prev = sum(self._tail) / len(self._tail) if self._tail else None
             self._tail.clear()
             self._head = []
             self._decided = False
@@ -147,7 +147,7 @@ class RollMethod:
             self._head.append(float(roll))
             if len(self._head) >= self.config.tail_samples and self._last_prev is not None:
                 self._decided = True
-                out = (state, self._last_prev - float(np.mean(self._head)))
+                out = (state, self._last_prev - sum(self._head) / len(self._head))
         return out
 
     def update(self, contact: np.ndarray, roll: float) -> float:
@@ -254,14 +254,14 @@ class DeadReckoningFrontEnd:
         contact = np.asarray(frame.contact, bool)
         lifts = int(np.any(~contact & ~self._lifted))
         self._lifted = ~contact
-        self._yaw_feet = float(wrap_angle(self._yaw_feet + st.dyaw))
+        self._yaw_feet = wrap_scalar(float(self._yaw_feet + st.dyaw))
         if frame.compass_v is not None:
             cy = float(self.config.compass.heading(*frame.compass_v))
             fy = self.filter.update(cy)
         else:
             cy = float("nan")
             fy = self._yaw_feet if self.filter.prev is None else float(
-                wrap_angle(self.filter.prev + st.dyaw)
+                wrap_scalar(self.filter.prev + st.dyaw)
             )
             self.filter.prev2, self.filter.prev = self.filter.prev, fy
         slide = 0.0
@@ -287,7 +287,7 @@ class DeadReckoningLocalizer:
         st = self.front.step(frame)
         yaw = st.filtered_yaw
         # The increment happened between the two headings: rotate it by their mean.
-        mid = float(self.yaw + 0.5 * wrap_angle(yaw - self.yaw))
+        mid = self.yaw + 0.5 * wrap_scalar(yaw - self.yaw)
         self.x, self.y = compose(self.x, self.y, mid, st.dx_b, st.dy_b)
         c, s = np.cos(mid), np.sin(mid)
         F = np.array(

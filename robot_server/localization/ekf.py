@@ -4,8 +4,8 @@ State x = [x, y, θ] (local east/north [m], yaw [rad] CCW from east).
 
 Prediction, every frame and every gait (erratum 8: walking, turning, spinning, standing):
   x⁻ = [x + ΔX₁, y + ΔX₂, θ + Δψ]                                   (eq. 6.2)
-  with (ΔX₁, ΔX₂) = R(θ̄)·(Δx_b, Δy_b) the dead-reckoning increment (leg odometry, plus the dr2
-  roll-method slide) rotated by the mid-step heading, Δψ the yaw increment of the support feet.
+  with (ΔX₁, ΔX₂) = R(θ)·(Δx_b, Δy_b) the dead-reckoning increment (leg odometry, plus the dr2
+  roll-method slide) in the previous body frame, Δψ the yaw increment of the support feet.
   F = ∂f/∂x = [[1, 0, −ΔX₂], [0, 1, ΔX₁], [0, 0, 1]]                 (eq. 6.6 with v·T → ΔX)
   Q = R Σ_b Rᵀ, Σ_b = diag(var_along, var_across, var_yaw) built in the body frame (erratum 3).
 
@@ -40,7 +40,7 @@ from scipy.stats import chi2
 
 from protocol.geo import Datum
 from robot_server.localization.deadreckoning import DeadReckoningConfig, DeadReckoningFrontEnd
-from robot_server.localization.heading import wrap_angle
+from robot_server.localization.heading import wrap_angle, wrap_scalar
 from robot_server.localization.nmea import GgaFix, parse_gga
 from robot_server.localization.odometry import PoseEstimate, sigma_xy, world_covariance
 from robot_server.model import SILO6
@@ -122,6 +122,9 @@ class EkfConfig:
       k·σ_xy > limit (k = 3: the ±0.02 m requirement read as a 99 % bound, so the
       flag rises before the true error reaches the limit).
     - ``antenna_offset_b`` (2,) [m]: DGPS antenna position in the body frame.
+    - ``reinit_after_rejections`` ≥ 1: that many *consecutive* gated-out ρ-accepted fixes mean
+      the estimate, not the fixes, is wrong (a bad start, a long slip): the position is reset
+      to the fix with P_xy = C_g (multipath outliers come alone or in short bursts).
     """
 
     dead_reckoning: DeadReckoningConfig = field(
@@ -138,6 +141,7 @@ class EkfConfig:
     budget_limit_m: float = 0.02
     budget_k_sigma: float = 3.0
     antenna_offset_b: tuple[float, float] = (0.0, 0.0)
+    reinit_after_rejections: int = 20
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first bad parameter."""
@@ -158,6 +162,10 @@ class EkfConfig:
             raise ValueError(f"ekf.use_qualities {sorted(bad)} have no sigma in dgps_noise")
         if not self.budget_limit_m > 0:
             raise ValueError(f"ekf.budget_limit_m must be > 0, got {self.budget_limit_m}")
+        if self.reinit_after_rejections < 1:
+            raise ValueError(
+                f"ekf.reinit_after_rejections must be >= 1, got {self.reinit_after_rejections}"
+            )
         if not self.budget_k_sigma > 0:
             raise ValueError(f"ekf.budget_k_sigma must be > 0, got {self.budget_k_sigma}")
 
@@ -198,12 +206,13 @@ class LocalizationEKF(ExtendedKalmanFilter):
         """Prediction from one dead-reckoning increment (body frame) and its (3, 3) body-frame
         covariance."""
         th = self.x[2]
-        mid = th + 0.5 * dyaw
-        c, s = np.cos(mid), np.sin(mid)
+        # The support-feet fit gives the rigid step in the *previous* body frame: rotate by θ.
+        c, s = np.cos(th), np.sin(th)
         dX1, dX2 = c * dx_b - s * dy_b, s * dx_b + c * dy_b  # eq. 6.2 increments
         self.F = np.array([[1.0, 0.0, -dX2], [0.0, 1.0, dX1], [0.0, 0.0, 1.0]])  # eq. 6.6
-        self.Q = world_covariance(body_cov, mid)  # Q = R Σ_b Rᵀ (erratum 3)
-        self.x = np.array([self.x[0] + dX1, self.x[1] + dX2, wrap_angle(th + dyaw)])  # eq. 6.2
+        self.Q = world_covariance(body_cov, th)  # Q = R Σ_b Rᵀ (erratum 3)
+        # x⁻ = [x + ΔX₁, y + ΔX₂, θ + Δψ] (eq. 6.2)
+        self.x = np.array([self.x[0] + dX1, self.x[1] + dX2, wrap_scalar(float(th + dyaw))])
         self.P = self.F @ self.P @ self.F.T + self.Q  # P⁻ = F P Fᵀ + Q (eq. 6.5)
         self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
 
@@ -220,9 +229,19 @@ class LocalizationEKF(ExtendedKalmanFilter):
         self.update(z, _H_position, lambda x: x[:2], R=R)  # K = P⁻HᵀS⁻¹; x = x⁻ + Ky; Joseph P
         return True
 
+    def reset_position(self, z: np.ndarray, R: np.ndarray) -> None:
+        """Re-initialise the position at z (2,) [m] with covariance R; heading kept, its
+        correlations with the position dropped."""
+        self.x[:2] = z
+        P = self.P.copy()
+        P[:2, :] = 0.0
+        P[:, :2] = 0.0
+        P[:2, :2] = R
+        self.P = P
+
     def update_heading(self, yaw_meas: float, var: float, gate_d2: float) -> bool:
         """Compass heading update z = θ (wrapped residual); False when gated out."""
-        y = float(wrap_angle(yaw_meas - self.x[2]))  # y = z − θ⁻
+        y = wrap_scalar(float(yaw_meas - self.x[2]))  # y = z − θ⁻
         S = self.P[2, 2] + var  # S = HP⁻Hᵀ + R
         if y * y / S > gate_d2:
             return False
@@ -230,7 +249,7 @@ class LocalizationEKF(ExtendedKalmanFilter):
             np.array([yaw_meas]), _H_heading, lambda x: x[2:3], R=np.array([[var]]),
             residual=_angle_residual,
         )
-        self.x[2] = wrap_angle(self.x[2])
+        self.x[2] = wrap_scalar(float(self.x[2]))
         return True
 
 
@@ -254,6 +273,8 @@ class EkfLocalizer:
         self.accepted_fixes = 0
         self.last_fix: GgaFix | None = None
         self.innovation = (float("nan"), float("nan"))
+        self.consecutive_gated = 0
+        self.reinitialisations = 0
 
     def _reject(self, reason: str) -> None:
         self.rejected_fixes += 1
@@ -290,8 +311,14 @@ class EkfLocalizer:
             self.innovation = (float(self.ekf.y[0]), float(self.ekf.y[1]))
             if ok:
                 self.accepted_fixes += 1
+                self.consecutive_gated = 0
             else:
                 self._reject("mahalanobis gate")
+                self.consecutive_gated += 1
+                if self.consecutive_gated >= cfg.reinit_after_rejections:
+                    self.ekf.reset_position(np.array([zx, zy]), R)
+                    self.consecutive_gated = 0
+                    self.reinitialisations += 1
         x = self.ekf.x
         P = self.ekf.P.copy()
         sxy = sigma_xy(P)

@@ -17,6 +17,8 @@ Headings are yaw [rad], counter-clockwise from east, wrapped to (−π, π].
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +39,11 @@ def wrap_angle(a):
     return (np.asarray(a, float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def wrap_scalar(a: float) -> float:
+    """One angle [rad] wrapped to [−π, π) (the scalar hot path of ``wrap_angle``)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
 def raw_compass_angle(
     v_sin,
     v_cos,
@@ -46,6 +53,8 @@ def raw_compass_angle(
     cos_range: float = V_COS_RANGE,
 ):
     """Raw compass angle α [rad] from the sine/cosine outputs [V] (eq. 6.18). Vectorized."""
+    if isinstance(v_sin, float) and isinstance(v_cos, float):
+        return math.atan2((v_sin - sin_mean) / sin_range, (v_cos - cos_mean) / cos_range)
     a = np.arctan2(
         (np.asarray(v_sin, float) - sin_mean) / sin_range,
         (np.asarray(v_cos, float) - cos_mean) / cos_range,
@@ -110,12 +119,28 @@ class CompassCalibration:
 
     def heading_from_raw(self, alpha):
         """Heading (yaw) [rad] from the raw angle α [rad] (eq. 6.19). Vectorized."""
+        if isinstance(alpha, float):  # the per-tick path, without array overhead
+            return wrap_scalar(self.sense * alpha + self.offset + self._correction(alpha))
         a = np.atleast_1d(np.asarray(alpha, float))
         h = self.sense * a + self.offset
         if self.knots:
             h = h + _hat_basis(a, np.asarray(self.knots)) @ np.asarray(self.corrections)
         h = wrap_angle(h)
         return float(h[0]) if np.ndim(alpha) == 0 else h
+
+    def _correction(self, alpha: float) -> float:
+        """g(α) [rad] for one angle: periodic linear interpolation between the knots."""
+        k = self.knots
+        if not k:
+            return 0.0
+        a = wrap_scalar(alpha)
+        if a < k[0]:
+            a += 2 * math.pi
+        j = bisect.bisect_right(k, a) - 1
+        j2 = (j + 1) % len(k)
+        hi = k[j2] if j2 else k[0] + 2 * math.pi
+        w = (a - k[j]) / (hi - k[j])
+        return (1.0 - w) * self.corrections[j] + w * self.corrections[j2]
 
     def heading(self, v_sin, v_cos):
         """Heading (yaw) [rad] from the compass outputs [V]: eq. 6.18 then eq. 6.19."""
@@ -263,13 +288,13 @@ class HeadingFilter:
         """Feed one measurement α(k) [rad]; return the filtered θ(k) [rad]."""
         c = self.config
         if self.prev is None or self.prev2 is None:
-            self.prev = self.prev2 = float(wrap_angle(alpha))
+            self.prev = self.prev2 = wrap_scalar(float(alpha))
             return self.prev
         p1, p2 = self.prev, self.prev2
-        theta = p1 + c.gamma * float(wrap_angle(p2 - p1)) + c.lam * float(wrap_angle(alpha - p1))
-        if abs(float(wrap_angle(theta - p1))) > c.gate_rad:  # eq. 6.4, erratum 2
+        theta = p1 + c.gamma * wrap_scalar(float(p2 - p1)) + c.lam * wrap_scalar(float(alpha - p1))
+        if abs(wrap_scalar(float(theta - p1))) > c.gate_rad:  # eq. 6.4, erratum 2
             theta = p1
             self.gated += 1
-        theta = float(wrap_angle(theta))
+        theta = wrap_scalar(float(theta))
         self.prev2, self.prev = p1, theta
         return theta

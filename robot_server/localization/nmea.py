@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import reduce
+from operator import xor
 
 import pynmea2
 
@@ -46,7 +47,7 @@ class GgaRejection:
 
 def nmea_checksum(body: str) -> str:
     """The two-hex-digit XOR checksum of the characters between ``$`` and ``*``."""
-    return f"{reduce(lambda a, c: a ^ ord(c), body, 0):02X}"
+    return f"{reduce(xor, body.encode('ascii', 'replace'), 0):02X}"
 
 
 def _deg_to_nmea(value: float, width: int) -> tuple[str, float]:
@@ -72,10 +73,11 @@ def format_gga(
     """A GGA sentence with checksum (no CR/LF). ``lat``/``lon`` [deg]; ``None`` writes the empty
     position fields a receiver sends with ``quality`` 0 (no fix). Minutes carry 7 decimals
     (0.2 mm), enough for RTK."""
-    t = utc_s % 86400.0
-    hh, rem = divmod(t, 3600.0)
-    mm, ss = divmod(rem, 60.0)
-    time_txt = f"{int(hh):02d}{int(mm):02d}{ss:05.2f}"
+    # Round to centiseconds first, so 59.999 s becomes the next minute, never "60.00".
+    cs = int(round(utc_s * 100.0)) % 8_640_000
+    hh, rem = divmod(cs, 360_000)
+    mm, rem = divmod(rem, 6000)
+    time_txt = f"{hh:02d}{mm:02d}{rem // 100:02d}.{rem % 100:02d}"
     if lat is None or lon is None:
         pos = ",,,"
         alt_txt = ","
@@ -117,8 +119,9 @@ def parse_gga(
     if star < 0 or len(line) - star - 1 != 2:
         return GgaRejection(line, "truncated: no checksum")
     body, given = line[1:star], line[star + 1 :].upper()
-    if nmea_checksum(body) != given:
-        return GgaRejection(line, f"bad checksum (got {given}, computed {nmea_checksum(body)})")
+    computed = nmea_checksum(body)
+    if computed != given:
+        return GgaRejection(line, f"bad checksum (got {given}, computed {computed})")
     head = body.split(",", 1)[0]
     if len(head) != 5:
         return GgaRejection(line, f"malformed address field {head!r}")
@@ -129,36 +132,46 @@ def parse_gga(
     if body.count(",") < 14:
         return GgaRejection(line, "truncated: too few fields")
     try:
-        msg = pynmea2.parse(line, check=True)
+        msg = pynmea2.parse(line, check=False)  # checksum verified above
     except (pynmea2.ParseError, ValueError, TypeError, AttributeError) as exc:
         return GgaRejection(line, f"unparseable: {type(exc).__name__}")
     try:
-        q_txt = (msg.gps_qual or "").strip() if isinstance(msg.gps_qual, str) else msg.gps_qual
-        if q_txt in ("", None):
+        # GGA data fields (pynmea2's order): 0 time, 1 lat, 2 N/S, 3 lon, 4 E/W, 5 quality,
+        # 6 sats, 7 hdop, 8 altitude. Read by index: the attribute lookups cost more than the
+        # parse at 10 Hz.
+        f = msg.data
+        if len(f) < 9:
+            return GgaRejection(line, "truncated: too few fields")
+        q_txt = f[5].strip()
+        if not q_txt:
             return GgaRejection(line, "empty field: fix quality")
         quality = int(q_txt)
         if quality == 0:
             return GgaRejection(line, "no fix (quality 0)")
         if quality not in FIX_QUALITIES:
             return GgaRejection(line, f"unknown fix quality {quality}")
-        for name in ("lat", "lat_dir", "lon", "lon_dir"):
-            if not getattr(msg, name):
+        for i, name in ((1, "lat"), (2, "lat_dir"), (3, "lon"), (4, "lon_dir")):
+            if not f[i]:
                 return GgaRejection(line, f"empty field: {name}")
-        if msg.lat_dir not in ("N", "S") or msg.lon_dir not in ("E", "W"):
+        if f[2] not in ("N", "S") or f[4] not in ("E", "W"):
             return GgaRejection(line, "bad hemisphere letter")
-        lat, lon = float(msg.latitude), float(msg.longitude)
+        lat_min, lon_min = float(f[1][2:]), float(f[3][3:])
+        if lat_min >= 60.0 or lon_min >= 60.0 or lat_min < 0 or lon_min < 0:
+            return GgaRejection(line, "minutes out of range")
+        lat = int(f[1][:2]) + lat_min / 60.0
+        lon = int(f[3][:3]) + lon_min / 60.0
+        lat = -lat if f[2] == "S" else lat
+        lon = -lon if f[4] == "W" else lon
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
             return GgaRejection(line, "latitude/longitude out of range")
-        if float(msg.lat[2:]) >= 60.0 or float(msg.lon[3:]) >= 60.0:
-            return GgaRejection(line, "minutes out of range")
-        if not msg.horizontal_dil:
+        if not f[7]:
             return GgaRejection(line, "empty field: hdop")
-        hdop = float(msg.horizontal_dil)
+        hdop = float(f[7])
         if not hdop > 0.0:
             return GgaRejection(line, f"hdop must be > 0, got {hdop}")
-        sats = int(msg.num_sats) if msg.num_sats else 0
-        alt = float(msg.altitude) if msg.altitude not in (None, "") else float("nan")
-        utc = _utc_seconds(msg.timestamp)
+        sats = int(f[6]) if f[6] else 0
+        alt = float(f[8]) if f[8] else float("nan")
+        utc = _utc_seconds(msg.timestamp) if f[0] else float("nan")
     except (ValueError, TypeError, AttributeError, IndexError) as exc:
         return GgaRejection(line, f"malformed field: {type(exc).__name__}")
     return GgaFix(lat, lon, quality, hdop, sats, utc, alt)

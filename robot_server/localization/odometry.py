@@ -110,10 +110,11 @@ def rigid_fit_2d(p_from: np.ndarray, p_to: np.ndarray) -> tuple[float, float, fl
     b = np.asarray(p_to, float)[:, :2]
     ca, cb = a.mean(axis=0), b.mean(axis=0)
     a0, b0 = a - ca, b - cb
-    dpsi = float(np.arctan2(np.sum(a0[:, 0] * b0[:, 1] - a0[:, 1] * b0[:, 0]), np.sum(a0 * b0)))
+    cross = float(np.dot(a0[:, 0], b0[:, 1]) - np.dot(a0[:, 1], b0[:, 0]))
+    dot = float(np.vdot(a0, b0))
+    dpsi = float(np.arctan2(cross, dot))
     c, s = np.cos(dpsi), np.sin(dpsi)
-    t = cb - np.array([c * ca[0] - s * ca[1], s * ca[0] + c * ca[1]])
-    return float(t[0]), float(t[1]), dpsi
+    return (float(cb[0] - (c * ca[0] - s * ca[1])), float(cb[1] - (s * ca[0] + c * ca[1])), dpsi)
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from shapely import affinity
-from shapely.geometry import LineString, MultiLineString, Point, Polygon
+from shapely.geometry import LineString, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import nearest_points, unary_union
 
@@ -51,10 +51,12 @@ class CoverageParams:
       track and obstacles / no-go holes.
     - ``angle_deg`` [deg] or None: swath direction, counter-clockwise from east; None = chosen
       to minimise the total path length.
-    - ``angle_candidates`` (≥ 1): how many of the best-scoring directions are planned in full
-      when the angle is optimised.
+    - ``angle_candidates`` (≥ 1): when the angle is optimised, how many directions (parallel
+      to the convex-hull edges across which the field is narrowest) are planned in full.
     - ``boundary_passes``: add passes along the edges where the swath ends leave ground
       uncovered (slanted edges); off = the thesis's plain boustrophedon.
+    - ``min_gap_m`` [m] (≥ 0): uncovered gaps thinner than this are not worth a boundary pass
+      (an anti-personnel mine is 0.05–0.10 m across: a gap under 0.02 m cannot hide one).
     - ``sliver_m`` [m] (≥ 0): when re-planning, remaining ground thinner than 2 × this is
       considered swept (a real body track wobbles by millimetres).
     """
@@ -65,6 +67,7 @@ class CoverageParams:
     angle_deg: float | None = None
     angle_candidates: int = 3
     boundary_passes: bool = True
+    min_gap_m: float = 0.02
     sliver_m: float = 0.025
 
     @property
@@ -87,6 +90,8 @@ class CoverageParams:
             raise ValueError(f"angle_deg: must be finite, got {self.angle_deg}")
         if self.angle_candidates < 1:
             raise ValueError(f"angle_candidates: must be >= 1, got {self.angle_candidates}")
+        if not self.min_gap_m >= 0:
+            raise ValueError(f"min_gap_m: must be >= 0 m, got {self.min_gap_m}")
         if not self.sliver_m >= 0:
             raise ValueError(f"sliver_m: must be >= 0 m, got {self.sliver_m}")
 
@@ -320,33 +325,40 @@ def _visit_greedy(route: _Route, cells: list[Cell]) -> None:
         todo.remove(ci)
 
 
-def _add_boundary_passes(route: _Route, problem: _Problem, swath: float) -> None:
+def _add_boundary_passes(route: _Route, problem: _Problem, swath: float, min_gap: float) -> None:
     if len(route.points) < 2:
         return
-    lines = MultiLineString(
-        [(a, b) for a, b in zip(route.points[:-1], route.points[1:], strict=True) if a != b]
-    )
-    covered = lines.buffer(swath / 2, quad_segs=4)
+    pts = np.asarray(route.points)
+    keep = np.any(pts[1:] != pts[:-1], axis=1)
+    lines = shapely.linestrings(np.stack([pts[:-1][keep], pts[1:][keep]], axis=1))
+    walk = problem.region.region
+    # Ground a lane misses lies within swath/2 of the walkable region's boundary (elsewhere the
+    # nearest lane, at most swath/2 away across the region, sweeps it): work in that band.
+    band = walk.boundary.buffer(0.55 * swath, quad_segs=2)
+    shapely.prepare(band)
+    near_lines = lines[shapely.intersects(band, lines)]
+    clipped = shapely.intersection(near_lines, band.buffer(0.5 * swath, quad_segs=2))
+    covered = shapely.union_all(shapely.buffer(clipped, swath / 2, quad_segs=4))
     # Only ground the detector can reach from the walkable region can be picked up (a convex
     # corner of the field lies h·√2 > swath/2 from the body track: it stays out of reach).
-    reach = problem.region.region.buffer(0.98 * swath / 2, quad_segs=4)
-    missing = problem.target.intersection(reach).difference(covered)
-    # Slivers well below a 0.05 m grid cell are quantisation noise of the buffers.
-    missing = missing.buffer(-2e-3, quad_segs=1).buffer(2e-3, quad_segs=1)
+    reach = walk.buffer(0.98 * swath / 2, quad_segs=4)
+    missing = problem.target.intersection(band).intersection(reach).difference(covered)
+    # Gaps thinner than min_gap (and buffer quantisation slivers) are not worth a pass.
+    r = max(min_gap / 2, 2e-3)
+    missing = missing.buffer(-r, quad_segs=1).buffer(r, quad_segs=1)
     parts = [g for g in shapely.get_parts(missing) if g.area >= 1e-4]
     if not parts:
         return
     missing = shapely.union_all(parts)
-    # An 8-gon inscribes the disc at cos(22.5°) = 0.924 of its radius: 1.1 × swath/2 covers it.
-    near = missing.buffer(0.55 * swath, quad_segs=2)
-    walked = lines.buffer(1e-6, quad_segs=1)  # edge stretches the route already walks
+    shapely.prepare(missing)
+    route_lines = shapely.multilinestrings(near_lines)
+    shapely.prepare(route_lines)
     pieces: list[LineString] = []
     for comp in problem.region.components:
         for ring in [comp.exterior, *comp.interiors]:
-            cut = LineString(ring.coords).intersection(near).difference(walked)
-            for part in shapely.get_parts(shapely.line_merge(cut) if not cut.is_empty else cut):
-                if part.geom_type == "LineString" and part.length > 1e-6:
-                    pieces.append(part)
+            pieces.extend(_ring_pieces(np.asarray(ring.coords)[:, :2], missing, route_lines,
+                                       reach=0.5 * swath + 0.05, step=0.05))
+    pieces = [pc for pc in pieces if pc.length > 1e-6]
     if not pieces:
         return
     coords = [np.asarray(pc.coords)[:, :2] for pc in pieces]
@@ -362,6 +374,33 @@ def _add_boundary_passes(route: _Route, problem: _Problem, swath: float) -> None
         route.go((float(chain[0, 0]), float(chain[0, 1])), SegmentKind.TRANSIT)
         for c in chain[1:]:
             route.go((float(c[0]), float(c[1])), SegmentKind.SWEEP)
+
+
+def _ring_pieces(
+    ring: np.ndarray, missing: BaseGeometry, walked: BaseGeometry, reach: float, step: float
+) -> list[LineString]:
+    """Stretches of a boundary ring (M, 2) [m] worth walking: edges (densified to ``step``)
+    with an end within ``reach`` of ``missing`` ground that the route does not walk already."""
+    pts = [ring[:1]]
+    for a, b in zip(ring[:-1], ring[1:], strict=True):
+        n = max(1, int(math.ceil(math.hypot(*(b - a)) / step)))
+        pts.append(a + (b - a) * (np.arange(1, n + 1)[:, None] / n))
+    p = np.concatenate(pts)
+    close = shapely.dwithin(missing, shapely.points(p), reach)
+    mid = shapely.points((p[1:] + p[:-1]) / 2)
+    keep = (close[1:] | close[:-1]) & ~shapely.dwithin(walked, mid, 1e-6)
+    out: list[LineString] = []
+    i = 0
+    while i < len(keep):
+        if not keep[i]:
+            i += 1
+            continue
+        j = i
+        while j < len(keep) and keep[j]:
+            j += 1
+        out.append(LineString(shapely.simplify(LineString(p[i:j + 1]), 1e-9).coords))
+        i = j
+    return out
 
 
 def _to_path(route: _Route, angle: float, swath: float) -> CoveragePath:
@@ -391,22 +430,24 @@ def _problem(
     )
 
 
-def _candidate_angles(fpoly: Polygon) -> list[float]:
-    ang = {round(math.radians(a), 9) for a in range(0, 180, 15)}
-    c = np.asarray(fpoly.exterior.coords)
-    d = np.diff(c, axis=0)
-    for dx, dy in d:
-        if math.hypot(dx, dy) > 1e-9:
-            ang.add(round(math.atan2(dy, dx) % math.pi, 9))
-    return sorted(ang)
-
-
-def _score(space: _Space, angle: float, swath: float) -> float:
-    """Cheap path-length proxy [m]: swath length plus one swath-width connector per interval."""
-    _, miny, _, maxy = _rotate(space.free, angle).bounds
-    ivs = lane_intervals(_rotate(space.walk, angle), lane_positions(miny, maxy, swath))
-    n = sum(len(v) for v in ivs)
-    return sum(b - a for v in ivs for a, b in v) + n * swath
+def _candidate_angles(fpoly: Polygon, n: int) -> list[float]:
+    """Swath directions [rad] worth planning in full: parallel to the ``n`` convex-hull edges
+    across which the field is narrowest (fewest lanes, hence fewest turns and connectors; for a
+    convex field the optimum is parallel to a hull edge — the rotating-calipers argument)."""
+    hull = np.asarray(fpoly.convex_hull.exterior.coords)
+    out: list[tuple[float, float]] = []
+    for a, b in zip(hull[:-1], hull[1:], strict=True):
+        d = b - a
+        if math.hypot(*d) < 1e-9:
+            continue
+        ang = math.atan2(d[1], d[0]) % math.pi
+        normal = np.array([-math.sin(ang), math.cos(ang)])
+        proj = hull @ normal
+        width = float(proj.max() - proj.min())
+        if all(abs(math.remainder(ang - o, math.pi)) > 1e-6 for _, o in out):
+            out.append((width, ang))
+    out.sort()
+    return [a for _, a in out[:n]]
 
 
 def plan_coverage(
@@ -431,24 +472,24 @@ def plan_coverage(
     if params.angle_deg is not None:
         angles = [math.radians(params.angle_deg)]
     else:
-        scored = sorted(
-            (_score(space, a, params.swath_m), a) for a in _candidate_angles(space.field)
-        )
-        angles = [a for _, a in scored[: params.angle_candidates]]
-    # Candidates are compared on their swaths and connectors; the boundary passes (short, and
-    # the costly geometry) are added to the winner only.
-    best: tuple[float, float, _Problem, _Route] | None = None
+        angles = _candidate_angles(space.field, params.angle_candidates)
+    # Every candidate is planned (cells, swaths, connectors); the boundary passes, the costly
+    # geometry, are added to the two shortest and the shorter result wins.
+    plans = []
     for a in angles:
         prob = _problem(space, space.free, a, p0)
         route = _plan_in_lane_frame(prob, params, replan=False)
-        length = _to_path(route, a, params.swath_m).length
-        if best is None or length < best[0]:
-            best = (length, a, prob, route)
+        plans.append((_to_path(route, a, params.swath_m).length, a, prob, route))
+    plans.sort(key=lambda t: t[0])
+    best: CoveragePath | None = None
+    for _, a, prob, route in plans[:2]:
+        if params.boundary_passes:
+            _add_boundary_passes(route, prob, params.swath_m, params.min_gap_m)
+        path = _to_path(route, a, params.swath_m)
+        if best is None or path.length < best.length:
+            best = path
     assert best is not None
-    _, a, prob, route = best
-    if params.boundary_passes:
-        _add_boundary_passes(route, prob, params.swath_m)
-    return _to_path(route, a, params.swath_m)
+    return best
 
 
 def replan_coverage(
@@ -495,5 +536,5 @@ def replan_coverage(
     prob = _problem(space, target, angle, p0)
     route = _plan_in_lane_frame(prob, params, replan=True)
     if params.boundary_passes:
-        _add_boundary_passes(route, prob, params.swath_m)
+        _add_boundary_passes(route, prob, params.swath_m, params.min_gap_m)
     return _to_path(route, angle, params.swath_m)

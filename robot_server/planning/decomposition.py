@@ -41,7 +41,9 @@ def lane_positions(y_min: float, y_max: float, swath_m: float) -> np.ndarray:
     return ys
 
 
-def lane_intervals(region: BaseGeometry, ys: np.ndarray, min_len: float = 1e-6) -> list[list[Interval]]:
+def lane_intervals(
+    region: BaseGeometry, ys: np.ndarray, min_len: float = 1e-6
+) -> list[list[Interval]]:
     """For each lane y' in ``ys``, the sorted x' intervals of the lane inside ``region``."""
     minx, _, maxx, _ = region.bounds
     lines = shapely.linestrings(

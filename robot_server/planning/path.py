@@ -10,10 +10,10 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 
-class SegmentKind(str, Enum):
+class SegmentKind(StrEnum):
     """What the robot does on a segment."""
 
     SWEEP = "sweep"
@@ -65,7 +65,7 @@ class CoveragePath:
     def from_points(
         cls, points: Sequence[tuple[float, float]], kind: SegmentKind = SegmentKind.SWEEP
     ) -> CoveragePath:
-        """Path through ``points`` [(x, y) m], every segment of ``kind``; repeated points dropped."""
+        """Path through ``points`` [(x, y) m], all segments of ``kind``; repeats dropped."""
         pts = [(float(p[0]), float(p[1])) for p in points]
         if len(pts) < 2:
             raise ValueError(f"points: a path needs at least 2 points, got {len(pts)}")

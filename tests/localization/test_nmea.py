@@ -31,6 +31,13 @@ def test_written_rtk_sentence_round_trips_below_1mm(datum: Datum) -> None:
     assert abs(x - 12.3456) < 1e-3 and abs(y + 7.8912) < 1e-3
 
 
+@pytest.mark.parametrize("utc", [59.999, 3599.996, 86399.999, 0.004])
+def test_written_time_never_has_60_seconds(utc: float) -> None:
+    fix = parse_gga(format_gga(utc, 40.3, -3.48, 4))
+    assert isinstance(fix, GgaFix)
+    assert fix.utc_s == pytest.approx(round(utc, 2) % 86400, abs=1e-6)
+
+
 @pytest.mark.parametrize(
     "line, reason",
     [

@@ -140,8 +140,11 @@ def test_roll_method_recovers_the_backlash_slides(datum: Datum) -> None:
     est = np.array([e for e in est if e != 0.0])
     assert len(est) == len(true) - (1 if len(est) < len(true) else 0)
     n = len(est)
-    # Each slide within 0.5 mm (inclinometer 0.01 deg resolution x K_d = 0.24 mm).
-    assert np.max(np.abs(est - np.array(true[:n]))) < 5e-4
+    # Inclinometer noise 0.01 deg and resolution 0.01 deg, 3-sample means: σ(Δroll) ≈ 0.0085 deg
+    # = 1.5e-4 rad → K_d·σ ≈ 0.2 mm, plus the 1e-4 rad threshold (0.14 mm).
+    err = est - np.array(true[:n])
+    assert np.max(np.abs(err)) < 1e-3
+    assert np.sqrt(np.mean(err**2)) < 4e-4
 
 
 def test_ordering_odometry_dr1_dr2(robot, datum, calibrated_config) -> None:

@@ -101,7 +101,7 @@ def walk(spec: WalkSpec, seed: int, robot: SILO6 | None = None) -> list[WalkSamp
             feet[legs, :2] = lift_from[legs, :2] + frac * (tgt - lift_from[legs, :2])
             feet[legs, 2] = nominal[legs, 2] + 0.05 * np.sin(np.pi * frac)
         # True body: commanded motion in its own frame.
-        cy, sy = np.cos(yaw + 0.5 * dpsi), np.sin(yaw + 0.5 * dpsi)
+        cy, sy = np.cos(yaw), np.sin(yaw)  # the feet move by the same rigid step
         x, y, yaw = x + cy * dxb - sy * dyb, y + sy * dxb + cy * dyb, yaw + dpsi
         if phase_t >= durations[phase] - 1e-9:
             phase, phase_t = (phase + 1) % 4, 0.0

@@ -137,7 +137,7 @@ def test_foot_slip_moves_the_foot_by_what_the_slip_model_drew() -> None:
     _, _, dx, dy = slips[0]
     assert 0.0 < np.hypot(dx, dy) <= 0.01
     landed = np.array(frame.extras["touchdowns"][0][1:3])
-    for _ in range(4):  # slip_duration_s = 0.1 s, then the foot is loaded again
+    for _ in range(4):  # the foot is loaded: it stays where it slipped to
         frame = command_feet(b, feet)
     moved = frame.truth_feet[2, :2] - landed
     np.testing.assert_allclose(moved, [dx, dy], atol=1.5e-3)
@@ -224,3 +224,20 @@ def test_bad_input_is_rejected_with_a_named_error() -> None:
     # Nothing was lost: the backend still runs.
     b.step(DT)
     assert b.read().contact.all()
+
+
+@pytest.mark.parametrize(("friction", "slides"), [(0.2, True), (0.9, False)])
+def test_feet_slip_down_a_slope_steeper_than_the_friction_angle(friction, slides) -> None:
+    """15° slope: tan 15° = 0.27. Ground friction 0.2 < 0.27: the standing robot slides
+    downhill; 0.9: it holds (SPEC §1 hemispherical rigid feet on wet clay vs dry soil)."""
+    w = World.build(terrain=TerrainSpec("slope", slope_deg=15.0, direction_deg=0.0))
+    b = MujocoBackend(w, params=MujocoParams(friction=friction))
+    f0 = b.read()
+    for _ in range(10):
+        b.command(f0.joint_angles)
+        b.step(DT)
+    moved = f0.truth.x - b.read().truth.x  # downhill = −x (the slope rises towards east)
+    if slides:
+        assert moved > 0.05
+    else:
+        assert abs(moved) < 0.003

@@ -26,3 +26,18 @@ def test_standing_png_shows_the_robot(tmp_path) -> None:
     orange = (centre[..., 0] > 180) & (centre[..., 1] > 100) & (centre[..., 2] < 80)
     assert blue.mean() > 0.05
     assert orange.mean() > 0.01
+
+
+def test_walk_renders_to_png_frames_and_a_gif(tmp_path) -> None:
+    env = dict(os.environ, MUJOCO_GL="egl")
+    r = subprocess.run([sys.executable, "-m", "sim.render", "walk", "--out", str(tmp_path),
+                        "--seconds", "2"], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    pngs = sorted(tmp_path.glob("frame_*.png"))
+    assert len(pngs) == 10  # 20 ticks, every 2nd captured
+    first = np.asarray(Image.open(pngs[0]).convert("RGB")).astype(int)
+    last = np.asarray(Image.open(pngs[-1]).convert("RGB")).astype(int)
+    assert np.abs(first - last).mean() > 0.5  # the legs moved between the frames
+    gif = Image.open(tmp_path / "walk.gif")
+    assert gif.n_frames == 10

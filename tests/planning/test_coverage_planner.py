@@ -1,4 +1,4 @@
-"""Coverage planner (SPEC §4, thesis 7.2): swaths, cells, complete coverage, bad input, re-planning."""
+"""Coverage planner (SPEC §4, thesis 7.2): swaths, cells, coverage, bad input, re-planning."""
 
 from __future__ import annotations
 
@@ -67,7 +67,8 @@ def test_headland_gaps_are_closed_by_boundary_passes() -> None:
     extra = full.segments[len(plain.segments):]
     assert full.segments[: len(plain.segments)] == plain.segments
     assert all(
-        s.kind is SegmentKind.TRANSIT or min(abs(s.start[0] - 0.375), abs(s.start[0] - 3.625)) < 1e-6
+        s.kind is SegmentKind.TRANSIT
+        or min(abs(s.start[0] - 0.375), abs(s.start[0] - 3.625)) < 1e-6
         for s in extra
     )
     f_full = coverage_fraction(rect, swept_area(full, SWATH))
@@ -86,7 +87,8 @@ def test_angle_minimises_path_length() -> None:
 
 def test_operator_angle_is_kept() -> None:
     path = plan_coverage(box(0, 0, 6, 6), CoverageParams(SWATH, angle_deg=45.0))
-    headings = {round(math.degrees(s.heading) % 180, 6) for s in path if s.kind is SegmentKind.SWEEP}
+    headings = {round(math.degrees(s.heading) % 180, 6)
+                for s in path if s.kind is SegmentKind.SWEEP}
     assert 45.0 in headings
 
 
@@ -251,3 +253,16 @@ def test_swept_area_and_grid_fraction() -> None:
     assert coverage_fraction(box(0, -0.5, 1, 0.5), area) == pytest.approx(0.5, abs=0.05)
     with pytest.raises(ValueError, match="sensor_width_m"):
         swept_area([(0.0, 0.0), (1.0, 0.0)], 0.0)
+
+
+def test_replan_names_a_cell_cut_off_by_a_new_obstacle() -> None:
+    # A wall found across the whole field (gaps of 0.1 m < the 0.375 m clearance) leaves the
+    # unswept far side unreachable: the re-plan says so instead of silently skipping it.
+    field = box(0, 0, 8, 4)
+    params = CoverageParams(SWATH, angle_deg=0.0)
+    path = plan_coverage(field, params, start=(0.4, 0.4))
+    done = CoveragePath(path.segments[:1])  # the first swath only
+    wall = box(0.1, 1.9, 7.9, 2.1)
+    with pytest.raises(ValueError, match="unreachable cell"):
+        replan_coverage(field, path, swept=swept_area(done, SWATH), start=done.segments[0].end,
+                        new_obstacles=[wall], params=params)

@@ -4,6 +4,7 @@ the client (no operator UI) is this test process or a station subprocess."""
 from __future__ import annotations
 
 import math
+import signal
 import subprocess
 import sys
 import textwrap
@@ -15,6 +16,7 @@ from zenoh_harness import (
     RobotProcess,
     StateLog,
     client_session,
+    free_port,
     wait_for,
     wait_ready,
     write_scenario,
@@ -46,7 +48,7 @@ def robot(tmp_path):
 
 
 def test_coverage_mission_load_start_pause_resume_finish(robot, tmp_path):
-    r = robot(rate=20.0)
+    r = robot(rate=40.0)  # the sim may fall behind 40x on a loaded machine: that only slows it
     with client_session(r.endpoint) as s:
         station = Station(s, "op1")
         c = station.robot(r.rid, timeout_s=20)
@@ -71,6 +73,7 @@ def test_coverage_mission_load_start_pause_resume_finish(robot, tmp_path):
         assert c.call("mission.resume").safety.state == "mission"
         done = log.wait(lambda st: st.safety.reason == "mission_done", 120, "mission_done")
         assert done.safety.state == "idle"
+        print(f"coverage mission: {load.length_m:.2f} m in {done.t:.1f} s simulated")
         # The robot ended near the path's last point.
         last = load.path[-1]
         assert math.hypot(done.true_pose.x - last[0], done.true_pose.y - last[1]) < 0.1
@@ -228,7 +231,7 @@ def test_killing_the_station_pauses_and_a_returning_station_resumes(robot):
             reply = back.robot(r.rid).call("mission.resume",
                                            m.MissionControlRequest(mission_id="long"))
             assert reply.ok and reply.safety.state == "mission"
-            resumed = log.wait(lambda st: st.tick >= reply.safety.tick + 20, 10, "resume")
+            resumed = log.wait(lambda st: st.tick >= reply.safety.tick + 40, 10, "resume")
             assert resumed.true_pose.x > later.true_pose.x + 0.01
     finally:
         if station.poll() is None:
@@ -236,12 +239,32 @@ def test_killing_the_station_pauses_and_a_returning_station_resumes(robot):
             station.wait()
 
 
-def test_two_robots_one_station_commands_reach_only_the_addressed_robot(robot, tmp_path):
-    r1 = robot("r1", rate=5.0)
-    r2 = robot("r2", rate=5.0, scenario=write_scenario(tmp_path, "r2.json", start={
+@pytest.mark.parametrize("topology", ["direct", "hub"])
+def test_two_robots_one_station_commands_reach_only_the_addressed_robot(robot, tmp_path,
+                                                                        topology):
+    hub = None
+    extra: tuple[str, ...] = ()
+    if topology == "hub":
+        hub_ep = f"tcp/127.0.0.1:{free_port()}"
+        hub = subprocess.Popen([sys.executable, "-m", "protocol.hub", "--listen", hub_ep],
+                               cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        assert hub.stdout.readline().startswith("hub listening")
+        extra = ("--connect", hub_ep)
+    r1 = robot("r1", rate=5.0, args=extra)
+    r2 = robot("r2", rate=5.0, args=extra, scenario=write_scenario(tmp_path, "r2.json", start={
         "x": 1.5, "y": 1.0, "yaw_deg": 90}))
     assert r1.port != r2.port
-    with client_session(r1.endpoint, r2.endpoint) as s:
+    endpoints = (hub_ep,) if hub else (r1.endpoint, r2.endpoint)
+    try:
+        _two_robots(endpoints, r1, r2)
+    finally:
+        if hub is not None:
+            hub.terminate()
+            hub.wait(10)
+
+
+def _two_robots(endpoints, r1, r2):
+    with client_session(*endpoints) as s:
         station = Station(s, "op1")
         c1, c2 = station.robot("r1"), station.robot("r2")
         log1, log2 = StateLog(c1), StateLog(c2)
@@ -264,3 +287,21 @@ def test_two_robots_one_station_commands_reach_only_the_addressed_robot(robot, t
         wait_for(lambda: {keys.state("r1"), keys.state("r2")} <= set(wildcard), 5,
                  "both robots on the wildcard")
         sub.undeclare()
+
+
+def test_local_estop_from_signal_and_file(robot, tmp_path):
+    flag = tmp_path / "ESTOP"
+    r = robot(rate=5.0, args=("--estop-file", str(flag)))
+    with client_session(r.endpoint) as s:
+        c = RobotClient(s, r.rid)
+        log = StateLog(c)
+        wait_ready(c, r)
+        r.proc.send_signal(signal.SIGUSR1)
+        st = log.wait(lambda st: st.safety.state == "estopped", 10, "SIGUSR1 e-stop")
+        assert st.safety.reason == "estop_local"
+        assert c.call("estop", m.EstopRequest(action="reset")).safety.state == "idle"
+        flag.write_text("")
+        st = log.wait(lambda st: st.safety.state == "estopped", 10, "file e-stop")
+        assert st.safety.reason == "estop_local"
+        assert r.alive()
+    assert r.stop() == 0  # SIGTERM: clean exit

@@ -153,6 +153,15 @@ def test_backlash_slides_body_sideways_with_matching_roll() -> None:
     assert p.y - q.y == pytest.approx(0.0, abs=1e-9)
 
 
+def test_backlash_turn_accumulates_per_lift() -> None:
+    bl = Backlash(shift_m=0.002, bias=1.0, yaw_rad=0.001)
+    kb = KinematicBackend(World.build(), ROBOT, effects=[bl])
+    lifts = sum(len(a.extras["backlash_slides"]) for _, a in scripted_walk(kb, 100, v=0.0))
+    # Each lift slides 2 mm left and turns 0.001 rad counter-clockwise; the encoders see none.
+    assert lifts >= 6
+    assert kb.truth_pose().yaw == pytest.approx(0.001 * lifts, abs=1e-9)
+
+
 def test_foot_slip_moves_touchdowns_within_its_bound() -> None:
     slip = FootSlip(sigma_m=0.002, max_m=0.004)
     runs, ends = [], []

@@ -91,6 +91,8 @@ def test_footholds_are_the_backends_true_touchdowns(two_runs: tuple[Path, Path, 
     zones = np.array([[0.9, 0.35], [1.0, -0.4]])
     d = np.linalg.norm(xy[:, None] - zones[None], axis=-1).min(axis=1)
     assert summary["forbidden_footholds"] == int((d < 0.025).sum())
+    # Thesis 3.12: with known forbidden zones no foot lands in one.
+    assert summary["forbidden_footholds"] == 0
     assert summary["safety_disc_footholds"] == int((d < 0.075).sum())
 
 
@@ -103,3 +105,31 @@ def test_cli_run_writes_the_files(tmp_path: Path) -> None:
     assert "not yet used: mines" in r.stdout
     for name in ("trajectory.csv", "footholds.csv", "alarms.csv", "summary.json"):
         assert (tmp_path / "o" / name).exists()
+
+
+def test_ekf_localization_with_sensors_is_wired(tmp_path: Path) -> None:
+    # The controller trusts the EKF (encoders + compass + RTK DGPS, SPEC §3) instead of the
+    # truth: the estimate differs from the truth, but stays within a few centimetres over a
+    # short walk, and its covariance is reported.
+    sc = parse_scenario({**SCENARIO, "duration_s": 15, "localization": "ekf",
+                         "sensors": {"dgps": {"mode": 4}},
+                         "effects": [{"type": "backlash", "shift_m": 0.002}]})
+    s = run_scenario(sc, tmp_path, progress=False, plots=False)
+    assert 0.0 < s["localization_error_mean_m"] < 0.05
+    _, traj = read_csv(tmp_path / "trajectory.csv")
+    assert all(float(r[7]) > 0 and float(r[8]) > 0 for r in traj[1:])
+
+
+def test_coverage_mission_plans_over_the_field_and_spins_onto_the_first_swath(
+    tmp_path: Path,
+) -> None:
+    # Thesis 7.3.4: at each segment start the robot spins in place until the azimuth error is
+    # small. Starting at yaw 90° across swaths planned along the field, the first ticks spin.
+    sc = parse_scenario({"seed": 2, "duration_s": 8, "start": {"x": 0.0, "y": 0.0,
+                                                              "yaw_deg": 90},
+                         "field": [[-0.5, -0.5], [2.5, -0.5], [2.5, 1.5], [-0.5, 1.5]],
+                         "mission": {"type": "coverage", "swath_m": 0.75}})
+    s = run_scenario(sc, tmp_path, progress=False, plots=False)
+    _, traj = read_csv(tmp_path / "trajectory.csv")
+    assert traj[0][11] == "spin" and traj[0][10] == "0"
+    assert 0.0 < s["coverage_fraction"] < 0.5  # 8 s of a ~6 m survey

@@ -157,3 +157,13 @@ def test_preview_split_keeps_every_segment() -> None:
 def test_format_duration() -> None:
     assert format_duration(59.6) == "1:00"
     assert format_duration(3725) == "1:02:05"
+
+
+def test_parse_vertex_text() -> None:
+    from operator_ui.panels.fields import parse_vertex_text
+
+    assert parse_vertex_text("0, 0\n4 0\n\n4,3; 0,3") == [(0, 0), (4, 0), (4, 3), (0, 3)]
+    with pytest.raises(ValueError, match="line 2"):
+        parse_vertex_text("0, 0\n4, x\n")
+    with pytest.raises(ValueError, match="line 1"):
+        parse_vertex_text("1, 2, 3")

@@ -10,7 +10,13 @@ from pathlib import Path
 import pytest
 
 from protocol import keys, reference
-from protocol.session import SessionOptions, add_session_arguments, build_config, options_from_args
+from protocol.session import (
+    SessionOptions,
+    add_session_arguments,
+    build_config,
+    open_session,
+    options_from_args,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -79,3 +85,26 @@ def test_docs_protocol_md_is_up_to_date():
         "docs/protocol.md is stale: run `python -m protocol.reference > docs/protocol.md`")
     for verb in keys.VERBS:
         assert f"`{verb}`" in out
+
+
+def test_user_password_authentication_admits_only_known_users(tmp_path):
+    """Real sessions: a robot with a user:password dictionary answers an operator with the
+    right password and is unreachable with a wrong one."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    users = tmp_path / "users.txt"
+    users.write_text("op:secret\n")
+    with open_session(SessionOptions(listen=(ep,), auth_dictionary=str(users), user="robot",
+                                     password="robot-pw")) as robot:
+        robot.declare_queryable("dylema/robot/r1/rpc/config",
+                                lambda q: q.reply(q.key_expr, b"pong"))
+        answers = {}
+        for pw in ("secret", "wrong"):
+            with open_session(SessionOptions(connect=(ep,), listen=(), user="op", password=pw,
+                                             overrides=("connect/timeout_ms:2000",))) as op:
+                answers[pw] = [r.ok.payload.to_string()
+                               for r in op.get("dylema/robot/r1/rpc/config", timeout=2) if r.ok]
+    assert answers == {"secret": ["pong"], "wrong": []}

@@ -9,8 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot_server.gait import FreeGait, GaitCommand, GaitOutput, GaitParams, SensedState
-from robot_server.gait import TerrainMap
+from robot_server.gait import FreeGait, GaitCommand, GaitOutput, GaitParams, SensedState, TerrainMap
 from robot_server.model import SILO6
 from robot_server.port import BodyPose
 from sim.kinematic_backend import KinematicBackend

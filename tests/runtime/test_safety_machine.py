@@ -123,3 +123,19 @@ def test_estimator_budget_flag_stops_and_the_returning_fix_resumes():
     assert (st.state, st.reason) == (S.STOPPED, Reason.LOCALIZATION)
     assert m.tick(1.1, 2, position_sigma_m=0.012, budget_exceeded=True).state is S.STOPPED
     assert m.tick(1.2, 3, position_sigma_m=0.008, budget_exceeded=False).state is S.MISSION
+
+
+def test_a_fault_freezes_like_an_estop_until_reset():
+    m = running()
+    st = m.fault(1.0, 10, "ValueError: pose: non-finite")
+    assert (st.state, st.reason) == (S.ESTOPPED, Reason.FAULT)
+    with pytest.raises(Rejected):
+        m.resume(1.1, 11)
+    assert m.reset_estop(2.0, 20).state is S.PAUSED  # the mission is kept, paused
+
+
+def test_the_protocol_lists_every_state_and_reason():
+    from protocol.messages import SAFETY_REASONS, SAFETY_STATES
+
+    assert SAFETY_STATES == tuple(s.value for s in SafetyState)
+    assert SAFETY_REASONS == tuple(r.value for r in Reason)

@@ -1,0 +1,128 @@
+"""Merging repeated detections into alarms; pinpointing; forbidden zones."""
+
+import numpy as np
+import pytest
+
+from robot_server.alarms import AlarmMerger, AlarmParams, dipole_fit, sigma_radius
+from sim.detector import DetectorParams, signal_strength
+
+DP = DetectorParams()
+
+
+def _passes(objects: list[tuple[float, float, float, float]], y_lines: np.ndarray,
+            noise: float = 0.0, seed: int = 0):
+    """Samples of a head sweeping lines x ∈ [-0.6, 0.6] at y = y_lines (one line per 2.4 s,
+    0.01 m apart), over point objects (x, y, depth, metal)."""
+    rng = np.random.default_rng(seed)
+    t, xy = [], []
+    for k, y in enumerate(y_lines):
+        xs = np.arange(-0.6, 0.6, 0.01)
+        if k % 2:
+            xs = xs[::-1]
+        t.append(k * 2.4 + np.arange(len(xs)) * 0.02)
+        xy.append(np.column_stack([xs, np.full(len(xs), y)]))
+    t, xy = np.concatenate(t), np.vstack(xy)
+    s = np.zeros(len(t))
+    for ox, oy, depth, metal in objects:
+        rho = np.hypot(xy[:, 0] - ox, xy[:, 1] - oy)
+        s += signal_strength(metal, depth, 0.05, rho, DP)
+    return t, xy, s + rng.normal(0, noise, len(t))
+
+
+def _run(merger: AlarmMerger, t, xy, s, cov=None, chunk: int = 5):
+    cov = np.eye(2) * 1e-4 if cov is None else cov
+    alarms, zones = [], []
+    for i in range(0, len(t), chunk):
+        r = merger.feed(t[i:i + chunk], xy[i:i + chunk], s[i:i + chunk], cov, 4, 0.8)
+        alarms += r.alarms
+        zones += [(t[i + chunk - 1 if i + chunk - 1 < len(t) else -1], z) for z in r.zones]
+    r = merger.flush()
+    zones += [(t[-1], z) for z in r.zones]
+    return alarms + list(r.alarms), zones
+
+
+def test_dipole_fit_is_exact_on_the_model() -> None:
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(-0.1, 0.1, (30, 2)) + [0.31, -0.2]
+    s = signal_strength(3.0, 0.04, 0.05, np.hypot(xy[:, 0] - 0.3, xy[:, 1] + 0.21), DP)
+    fit = dipole_fit(xy, s)
+    assert fit is not None and np.allclose(fit.p0, [0.3, -0.21], atol=1e-9)
+    assert np.allclose(fit.signal(xy), s, rtol=1e-9)
+
+
+def test_one_object_on_several_passes_is_one_alarm() -> None:
+    t, xy, s = _passes([(0.1, 0.03, 0.03, 5.0)], np.arange(-0.3, 0.3, 0.12), noise=0.15)
+    merger = AlarmMerger("R1", "M7")
+    alarms, _ = _run(merger, t, xy, s)
+    assert len(alarms) == 1
+    a = alarms[0]
+    assert (a.id, a.seq, a.robot_id, a.mission_id) == ("R1-1", 1, "R1", "M7")
+    assert np.hypot(a.x - 0.1, a.y - 0.03) < 0.02
+    assert a.hits > 10 and a.fix_quality == 4 and a.hdop == 0.8
+
+
+def test_two_objects_apart_are_two_alarms() -> None:
+    t, xy, s = _passes([(-0.15, 0.0, 0.03, 3.0), (0.15, 0.02, 0.03, 3.0)],
+                       np.arange(-0.3, 0.3, 0.12), noise=0.15, seed=2)
+    alarms, _ = _run(AlarmMerger("R1"), t, xy, s)
+    assert len(alarms) == 2
+    got = sorted((a.x, a.y) for a in alarms)
+    assert np.hypot(got[0][0] + 0.15, got[0][1]) < 0.03
+    assert np.hypot(got[1][0] - 0.15, got[1][1] - 0.02) < 0.03
+    assert [a.id for a in alarms] == ["R1-1", "R1-2"]
+
+
+def test_a_single_spike_is_not_an_alarm() -> None:
+    t = np.arange(100) * 0.02
+    xy = np.column_stack([np.linspace(0, 1, 100), np.zeros(100)])
+    s = np.zeros(100)
+    s[40] = 5.0
+    alarms, zones = _run(AlarmMerger("R1"), t, xy, s)
+    assert alarms == [] and zones == []
+
+
+def test_repeat_detection_on_the_next_lane_is_dropped() -> None:
+    merger = AlarmMerger("R1", next_seq=41)
+    obj = [(0.0, 0.0, 0.03, 5.0)]
+    t, xy, s = _passes(obj, np.arange(-0.3, 0.3, 0.12))
+    first, _ = _run(merger, t, xy, s)
+    t2, xy2, s2 = _passes(obj, np.arange(-0.25, 0.3, 0.12))
+    second, _ = _run(merger, t2 + 100.0, xy2, s2)
+    assert [a.id for a in first] == ["R1-41"] and second == []
+    assert merger.repeats == 1 and merger.next_seq == 42
+
+
+def test_zones_come_at_once_and_cover_the_object() -> None:
+    params = AlarmParams()
+    t, xy, s = _passes([(0.2, 0.05, 0.03, 5.0)], np.arange(-0.3, 0.3, 0.12))
+    alarms, zones = _run(AlarmMerger("R1", params=params), t, xy, s)
+    provisional = [(tz, z) for tz, z in zones if z.alarm_id is None]
+    final = [z for _, z in zones if z.alarm_id is not None]
+    first_hit = t[np.argmax(s >= 1.0)]
+    # The first zone arrives within one tick (5 samples, 0.1 s) of the second hit, long
+    # before the alarm closes.
+    assert provisional and provisional[0][0] - first_hit < 0.2
+    assert len(final) == 1 and final[0].alarm_id == alarms[0].id
+    # Once the head has crossed the object, the latest provisional zone holds it.
+    z = provisional[-1][1]
+    assert np.hypot(z.x - 0.2, z.y - 0.05) < z.radius_m - params.object_radius_m
+    # Final radius = object radius + k σ; safety disc = radius + margin.
+    sig = alarms[0].sigma_m
+    assert final[0].radius_m == pytest.approx(0.06 + 3 * sig)
+    assert final[0].safety_radius_m == pytest.approx(final[0].radius_m + 0.035)
+
+
+def test_sigma_combines_pose_and_pinpoint() -> None:
+    # Head covariance diag(1e-4, 2e-4) plus pinpoint 0.008² → σ = √(2e-4 + 6.4e-5).
+    cov = np.diag([1e-4, 2e-4])
+    t, xy, s = _passes([(0.0, 0.0, 0.03, 5.0)], np.arange(-0.3, 0.3, 0.12))
+    alarms, _ = _run(AlarmMerger("R1"), t, xy, s, cov=cov)
+    assert alarms[0].sigma_m == pytest.approx(np.sqrt(2e-4 + 0.008**2))
+    assert sigma_radius(np.array([[1e-4, 0.0], [0.0, 2e-4]])) == pytest.approx(np.sqrt(2e-4))
+
+
+def test_params_validate_names_the_parameter() -> None:
+    with pytest.raises(ValueError, match="low_threshold"):
+        AlarmParams(low_threshold=2.0).validate()
+    with pytest.raises(ValueError, match="min_hits"):
+        AlarmParams(min_hits=0).validate()

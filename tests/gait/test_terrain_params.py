@@ -1,0 +1,83 @@
+"""Terrain belief (thesis 3.4, 3.11 forbidden zones, swept ground) and GaitParams."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from robot_server.gait import GaitParams, TerrainMap
+
+
+def test_params_defaults_are_the_thesis_ones() -> None:
+    p = GaitParams().validate()
+    # SPEC §2 reference results: ME_min 50 mm, H_1 130 mm, H_3 200 mm, V 100/300/100 mm/s.
+    assert (p.me_min, p.lift_height, p.max_descent) == (0.05, 0.13, 0.20)
+    assert (p.lift_speed, p.move_speed, p.descent_speed) == (0.10, 0.30, 0.10)
+    assert (p.k_ev, p.n_candidates) == (0.01, 15)
+    # The typical transfer time must cover the worst transfer 1.3 + t_2 + 2.0 s (eq. 3.25).
+    assert p.t1 == pytest.approx(1.3) and p.t3 == pytest.approx(2.0)
+    assert p.transfer_time > p.t1 + p.t3
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("me_min", 0.0), ("lift_speed", -1.0), ("k_ev", float("nan")), ("n_candidates", 0),
+     ("terrain_uncertainty", 0.15), ("failed_zone_safety", 0.01)],
+)
+def test_params_validate_names_the_parameter(field: str, value: float) -> None:
+    p = dataclasses.replace(GaitParams(), **{field: value})
+    name = "max_descent" if field == "terrain_uncertainty" else field
+    with pytest.raises(ValueError, match=name):
+        p.validate()
+
+
+def test_heights_default_flat_and_from_function() -> None:
+    assert TerrainMap().height(np.zeros((4, 5, 2))).shape == (4, 5)
+    tm = TerrainMap.from_function(lambda xy: 0.1 * xy[..., 0], uncertainty=0.02)
+    assert tm.height(np.array([[2.0, 7.0], [-1.0, 0.0]])) == pytest.approx([0.2, -0.1])
+    assert tm.uncertainty == 0.02
+    with pytest.raises(ValueError, match="uncertainty"):
+        TerrainMap(uncertainty=-0.1)
+
+
+def test_forbidden_disc_may_be_touched_not_entered() -> None:
+    tm = TerrainMap()
+    tm.add_forbidden(0.0, 2.0, radius=0.025, safety_radius=0.075)
+    pts = np.array([
+        [0.0, 2.0],  # zone centre
+        [0.0749, 2.0],  # inside the safety disc
+        [0.075, 2.0],  # on the safety circle: allowed (thesis 3.11)
+        [0.0, 2.0 - 0.2],
+    ])
+    assert tm.forbidden(pts).tolist() == [True, True, False, False]
+    grid = np.stack(np.meshgrid(np.linspace(-0.2, 0.2, 41), np.linspace(1.8, 2.2, 41)), -1)
+    f = tm.forbidden(grid)
+    d2 = grid[..., 0] ** 2 + (grid[..., 1] - 2.0) ** 2
+    assert f.shape == (41, 41) and np.array_equal(f, d2 < 0.075**2) and f.sum() > 50
+    with pytest.raises(ValueError, match="radius"):
+        tm.add_forbidden(0.0, 0.0, radius=0.1, safety_radius=0.05)
+    with pytest.raises(ValueError, match="non-finite"):
+        tm.add_forbidden(float("nan"), 0.0, 0.1)
+    assert len(tm.forbidden_zones) == 1  # bad input lost nothing
+
+
+def test_swept_raster_is_conservative_and_gates_footholds() -> None:
+    tm = TerrainMap(require_swept=True, swept_resolution=0.01)
+    p = np.array([[0.0, 0.0], [0.3, 0.0], [0.5, 0.5]])
+    assert tm.forbidden(p).all()  # nothing swept yet
+    tm.mark_swept_disc(0.0, 0.0, 0.2)
+    r = np.linspace(0, 0.25, 251)
+    pts = np.column_stack([r, np.zeros_like(r)])
+    sw = tm.swept(pts)
+    # Every swept point is inside the disc; the inner part (r < 0.2 − cell diagonal) is swept.
+    assert np.all(r[sw] <= 0.2) and np.all(sw[r < 0.2 - 0.0142])
+    tm.mark_swept_strip((0.0, 1.0), (2.0, 1.0), half_width=0.1)
+    assert tm.swept(np.array([[1.0, 1.0], [1.9, 1.05], [1.0, 1.2], [2.05, 1.0]])).tolist() == \
+        [True, True, False, False]
+    tm.mark_swept_polygon([(-3, -3), (-2, -3), (-2, -2), (-3, -2)])  # grows the raster
+    assert tm.swept(np.array([[-2.5, -2.5], [1.0, 1.0], [0.0, 0.0]])).all()
+    assert tm.forbidden(np.array([[-2.5, -2.5], [5.0, 5.0]])).tolist() == [False, True]
+    tm.require_swept = False
+    assert not tm.forbidden(np.array([[5.0, 5.0]]))[0]
+    with pytest.raises(ValueError, match="polygon"):
+        tm.mark_swept_polygon([(0, 0), (1, 1), (2, 2)])

@@ -1,0 +1,241 @@
+"""Fixtures for the station's browser tests: a real station (viser + Zenoh + SQLite) in this
+process, real robot servers on the simulator in subprocesses, and Debian's Chromium driven
+by playwright (ENVIRONMENT.md: never ``playwright install``)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from operator_ui.app import Station, StationParams
+from protocol import messages as m
+from protocol.session import SessionOptions
+
+REPO = Path(__file__).resolve().parents[2]
+SCENARIO = REPO / "scenarios" / "station_demo.json"
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--enable-unsafe-swiftshader",
+]
+VIEWPORT = {"width": 1400, "height": 900}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for(cond: Callable[[], object], timeout: float, what: str, poll: float = 0.05):
+    """Poll ``cond`` until it returns a truthy value (returned) or fail naming ``what``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = cond()
+        if v:
+            return v
+        time.sleep(poll)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+@dataclass
+class RobotProcess:
+    robot_id: str
+    proc: subprocess.Popen
+    log: Path
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@dataclass
+class System:
+    """A station and its robots, all on the loopback."""
+
+    station: Station
+    robots: dict[str, RobotProcess]
+    endpoint: str
+    workdir: Path
+
+    def state(self, rid: str) -> m.RobotState | None:
+        v = self.station.fleet.robots.get(rid)
+        return v.state if v else None
+
+    def safety(self, rid: str) -> str | None:
+        st = self.state(rid)
+        return st.safety.state if st else None
+
+
+def start_robot(rid: str, endpoint: str, workdir: Path, scenario: Path = SCENARIO
+                ) -> RobotProcess:
+    log = workdir / f"{rid}.log"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "robot_server", "--sim", str(scenario), "--robot-id", rid,
+         "--outbox", str(workdir / f"outbox-{rid}.sqlite"), "--connect", endpoint],
+        cwd=REPO, stdout=log.open("w"), stderr=subprocess.STDOUT,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    return RobotProcess(rid, proc, log)
+
+
+ROBOTS = ("silo6-1", "silo6-2")
+
+
+@pytest.fixture(scope="module")
+def shared_system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
+    """One station and two simulated robots for the whole module (starting robot servers is
+    the slow part of these tests); ``system`` resets them between tests."""
+    workdir = tmp_path_factory.mktemp("station")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    station = Station(
+        StationParams(port=free_port(), db_path=str(workdir / "station.db"),
+                      station_id="test-station"),
+        SessionOptions(listen=(endpoint,)),
+    )
+    system = System(station, {}, endpoint, workdir)
+    try:
+        for rid in ROBOTS:
+            system.robots[rid] = start_robot(rid, endpoint, workdir)
+        for rid in ROBOTS:
+            wait_for(lambda r=rid: system.state(r) is not None, 60,
+                     f"telemetry of {rid} (log: {(workdir / f'{rid}.log').read_text()[-500:]})")
+        yield system
+    finally:
+        for r in system.robots.values():
+            r.stop()
+        station.close()
+
+
+@pytest.fixture
+def system(shared_system: System) -> System:
+    """The shared system with every robot at rest (e-stop reset, mission aborted) and
+    ``silo6-1`` selected."""
+    st = shared_system.station
+    st.teleop.release()
+    for rid in ROBOTS:
+        state = shared_system.safety(rid)
+        if state == "estopped":
+            rep = st.call("estop", m.EstopRequest(action="reset"), rid=rid)
+            state = rep.safety.state if rep.safety else state
+        if state in ("mission", "paused"):
+            st.call("mission.abort", m.MissionControlRequest(), rid=rid)
+        # "stopped" (e.g. by the teleop deadman) is at rest too: the next command source
+        # takes over from it.
+        wait_for(lambda r=rid: shared_system.safety(r) in ("idle", "stopped"), 10,
+                 f"{rid} at rest")
+    st.select("silo6-1")
+    return shared_system
+
+
+@pytest.fixture(scope="session")
+def playwright_driver() -> Iterator[object]:
+    if not Path(CHROMIUM).exists():
+        pytest.skip("Debian's chromium is not installed (apt-get install chromium)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        yield p
+
+
+@pytest.fixture
+def open_page(playwright_driver: object) -> Iterator[Callable[[str], object]]:
+    """``open_page(url)`` → a playwright Page in a fresh Chromium profile, connected to the
+    station (waited for "Connected", software-WebGL notice closed)."""
+    contexts: list[object] = []
+    dirs: list[str] = []
+
+    def open_(url: str) -> object:
+        d = tempfile.mkdtemp(prefix="chromium-")
+        dirs.append(d)
+        ctx = playwright_driver.chromium.launch_persistent_context(  # type: ignore[attr-defined]
+            d, executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True, viewport=VIEWPORT,
+            accept_downloads=True,
+        )
+        contexts.append(ctx)
+        page = ctx.new_page()
+        page.set_default_timeout(20_000)
+        page.goto(url)
+        page.get_by_text("Connected").first.wait_for(timeout=40_000)
+        page.get_by_role("button", name="E-STOP", exact=True).wait_for()
+        close_notice(page)
+        return page
+
+    yield open_
+    for ctx in contexts:
+        try:
+            ctx.close()  # type: ignore[attr-defined]
+        except Exception:  # noqa: BLE001 - a test may have closed it already
+            pass
+    for d in dirs:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def close_notice(page: object) -> None:
+    """Close viser's "Software WebGL rendering detected" notification if shown."""
+    notice = page.get_by_text("Software WebGL rendering detected")  # type: ignore[attr-defined]
+    try:
+        notice.wait_for(timeout=3000)
+    except Exception:  # noqa: BLE001 - not shown on this machine
+        return
+    box = notice.locator("xpath=ancestor::div[contains(@class,'mantine-Notification-root')][1]")
+    box.locator("button").first.click()
+
+
+def gui_input(page: object, label: str) -> object:
+    """The input (or textarea) of the viser control labelled ``label`` (viser's text inputs
+    are not linked to their label for get_by_label)."""
+    return page.locator(  # type: ignore[attr-defined]
+        f'xpath=//label[normalize-space(.)="{label}"]/ancestor::div'
+        '[contains(@class,"mantine-Flex-root")][1]'
+        '//*[self::input[not(@type="hidden")] or self::textarea]'
+    ).first
+
+
+def fill(page: object, label: str, value: str) -> None:
+    box = gui_input(page, label)
+    # force: skip playwright's "stable for two animation frames" wait, which costs seconds
+    # per action while SwiftShader renders the 3D scene at a few frames per second.
+    box.fill(value, force=True)  # type: ignore[attr-defined]
+    box.press("Enter")  # type: ignore[attr-defined]
+
+
+def choose(page: object, label: str, option: str) -> None:
+    """Pick ``option`` in the viser dropdown labelled ``label``."""
+    gui_input(page, label).click()  # type: ignore[attr-defined]
+    page.get_by_role("option", name=option, exact=True).click()  # type: ignore[attr-defined]
+
+
+def project(camera: object, pts: np.ndarray) -> np.ndarray:
+    """Pixel coordinates (N, 2) of world points ``pts`` (N, 3) in a client's view (viser's
+    camera pose: wxyz/position camera → world, OpenCV axes: +z forward, +y down)."""
+    w, x, y, z = np.asarray(camera.wxyz, float)  # type: ignore[attr-defined]
+    r = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+    p_cam = (np.asarray(pts, float) - np.asarray(camera.position, float)) @ r  # type: ignore[attr-defined]
+    h = float(camera.image_height)  # type: ignore[attr-defined]
+    wid = float(camera.image_width)  # type: ignore[attr-defined]
+    f = (h / 2) / np.tan(camera.fov / 2)  # type: ignore[attr-defined]
+    return np.column_stack([wid / 2 + f * p_cam[:, 0] / p_cam[:, 2],
+                            h / 2 + f * p_cam[:, 1] / p_cam[:, 2]])

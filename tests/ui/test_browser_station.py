@@ -1,0 +1,224 @@
+"""The operator station in a real browser (Debian's Chromium) against real robot servers on
+the simulator over real Zenoh (loopback) and a real SQLite file (issue 7, "Done when").
+
+Screenshots are written to the test's tmp dir; with ``DYLEMA_UPDATE_SCREENSHOTS=1`` they are
+also copied to ``docs/img/ui_*.png`` (the ones the docs show).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .conftest import REPO, choose, fill, project, wait_for
+
+pytestmark = pytest.mark.browser
+
+FIELD = [(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)]
+
+
+def save_shot(page: object, tmp_path: Path, name: str) -> bytes:
+    png = page.screenshot()  # type: ignore[attr-defined]
+    (tmp_path / name).write_bytes(png)
+    if os.environ.get("DYLEMA_UPDATE_SCREENSHOTS") == "1":
+        shutil.copy(tmp_path / name, REPO / "docs" / "img" / name)
+    return png
+
+
+def png_array(png: bytes) -> np.ndarray:
+    import matplotlib.image as mpimg
+
+    return mpimg.imread(io.BytesIO(png), format="png")[..., :3]
+
+
+def the_client(station: object) -> object:
+    clients = list(station.server.get_clients().values())  # type: ignore[attr-defined]
+    assert len(clients) == 1
+    return clients[0]
+
+
+def type_field(page: object, name: str) -> None:
+    t0 = time.monotonic()
+    fill(page, "Name", name)
+    print("TIMING name", time.monotonic() - t0)
+    fill(page, "Country", "Spain")
+    fill(page, "Region", "Madrid")
+    # Typed as a list (one vertex per line), the quick way for a surveyed field.
+    fill(page, "Vertex list", "\n".join(f"{x}, {y}" for x, y in FIELD))
+    page.get_by_role("button", name="Add listed vertices").click()  # type: ignore[attr-defined]
+    page.get_by_text("Boundary (4)").wait_for()  # type: ignore[attr-defined]
+    print("TIMING field typed", time.monotonic() - t0)
+
+
+def test_new_user_path_end_to_end(system, open_page, tmp_path: Path) -> None:
+    st, rid = system.station, "silo6-1"
+    page = open_page(st.url)
+    page.get_by_text(f"{rid}: IDLE").wait_for()
+
+    # 1. A field typed in by hand, stored in SQLite.
+    type_field(page, "Practice field")
+    page.get_by_role("button", name="Save field").click()
+    page.get_by_text("Saved field").wait_for()
+    stored = st.db.run(lambda s: s.field("Practice field"))
+    assert sorted(stored.boundary) == sorted(FIELD)
+    assert (stored.country, stored.region) == ("Spain", "Madrid")
+    save_shot(page, tmp_path, "ui_fields.png")
+
+    # 2. Plan: the page shows the planner's length and time estimate.
+    page.get_by_role("tab", name="Mission").click()
+    fill(page, "Mission speed [m/s]", "0.05")
+    page.get_by_role("button", name="Preview path").click()
+    page.get_by_text("sweeping").wait_for()
+    plan = st.panels.mission.plan
+    assert plan is not None and plan.sweep_length > 0 and plan.transit_length > 0
+    assert page.get_by_text(f"{plan.length:.1f} m").count() >= 1
+    page.get_by_role("button", name="Send to robot").click()
+    page.get_by_text(f"loaded on {rid}").wait_for()
+    mission_id = st.panels.mission.mission_id
+    assert st.db.run(lambda s: s.mission(mission_id)).field_id == stored.id
+
+    # 3. Start: the robot walks; the scene changes where the robot is, nowhere else.
+    client = the_client(st)
+    client.camera.position = (2.0, -0.5, 6.5)
+    client.camera.look_at = (2.0, 1.5, 0.0)
+    page.wait_for_timeout(1500)
+    p0 = system.state(rid).pose
+    before = png_array(save_shot(page, tmp_path, "before.png"))
+    page.get_by_role("button", name="Start").click()
+    wait_for(lambda: system.safety(rid) == "mission", 10, "the mission to start")
+    wait_for(lambda: np.hypot(system.state(rid).pose.x - p0.x,
+                              system.state(rid).pose.y - p0.y) > 0.3, 40,
+             "the robot to walk 0.3 m")
+    page.wait_for_timeout(600)
+    p1 = system.state(rid).pose
+    after = png_array(save_shot(page, tmp_path, "ui_mission.png"))
+    panel_left = page.get_by_role("button", name="E-STOP", exact=True).bounding_box()["x"] - 30
+    changed = np.abs(after - before).max(axis=2) > 0.15
+    changed[:, int(panel_left):] = False  # the side panel's text changes too
+    changed[:160, :400] = False  # viser's notification corner
+    ys, xs = np.nonzero(changed)
+    assert len(xs) > 200, "the scene did not change"
+    # Convention check of the projection: the look-at point is the image centre.
+    c = project(client.camera, np.array([[2.0, 1.5, 0.0]]))[0]
+    assert np.allclose(c, [client.camera.image_width / 2, client.camera.image_height / 2],
+                       atol=2)
+    a, b = project(client.camera, np.array([[p0.x, p0.y, 0.0], [p1.x, p1.y, 0.0]]))
+    scale = np.linalg.norm(project(client.camera, np.array([[p0.x + 1.0, p0.y, 0.0]]))[0] - a)
+    # Pixels changed near the robot's start or end position or the track between them
+    # (body, legs, 2-σ ellipse, swept area, footholds): within the robot's size (~1 m).
+    ab = b - a
+    tpar = np.clip(((np.column_stack([xs, ys]) - a) @ ab) / max(ab @ ab, 1e-9), 0, 1)
+    dist = np.linalg.norm(np.column_stack([xs, ys]) - (a + tpar[:, None] * ab), axis=1)
+    assert np.mean(dist < 1.0 * scale) > 0.9, (
+        f"changed pixels away from the robot: median distance {np.median(dist):.0f} px, "
+        f"robot scale {scale:.0f} px/m")
+
+    # 4. Pause: the banner says so and why.
+    page.get_by_role("button", name="Pause").click()
+    wait_for(lambda: system.safety(rid) == "paused", 10, "the mission to pause")
+    page.get_by_text(f"{rid}: PAUSED").wait_for()
+    page.get_by_text("paused by an operator").wait_for()
+
+    # 5. Teleoperate a few seconds: the robot follows the stream.
+    page.get_by_role("tab", name="Drive").click()
+    page.get_by_label("Hold to drive").check()
+    wait_for(lambda: system.safety(rid) == "teleop", 10, "teleop to take control")
+    q0 = system.state(rid).pose
+    wait_for(lambda: np.hypot(system.state(rid).pose.x - q0.x,
+                              system.state(rid).pose.y - q0.y) > 0.05, 20,
+             "the robot to move under teleoperation")
+    page.get_by_text(f"{rid}: TELEOP").wait_for()
+    save_shot(page, tmp_path, "ui_drive.png")
+
+    # 6. E-STOP: latched on the robot, the stop reason shown on the page.
+    page.get_by_role("button", name="E-STOP", exact=True).click()
+    wait_for(lambda: system.safety(rid) == "estopped", 10, "the e-stop")
+    assert system.state(rid).safety.reason == "estop_station"
+    page.get_by_text(f"{rid}: ESTOPPED").wait_for()
+    page.get_by_text("E-STOP pressed at a station").wait_for()
+    assert not page.get_by_label("Hold to drive").is_checked()
+    page.get_by_role("tab", name="Telemetry").click()
+    page.get_by_text("Stability margin").wait_for()
+    save_shot(page, tmp_path, "ui_telemetry.png")
+
+
+def test_closing_the_page_while_driving_stops_the_robot(system, open_page) -> None:
+    st, rid = system.station, "silo6-1"
+    page = open_page(st.url)
+    page.get_by_role("tab", name="Drive").click()
+    page.get_by_label("Hold to drive").check()
+    wait_for(lambda: system.safety(rid) == "teleop" and system.state(rid).body_speed > 0, 15,
+             "the robot to drive")
+    # Robot clock ↔ station clock, from the latest sample (robot runs at rate 1).
+    view = st.fleet.robots[rid]
+    offset = view.rx_time - view.state.t
+    page.context.close()
+    t_closed_robot = time.monotonic() - offset
+    wait_for(lambda: system.safety(rid) != "teleop", 5, "the robot to stop driving")
+    s = system.state(rid)
+    assert s.safety.reason == "teleop_deadman"
+    assert st.teleop.engaged_to is None
+    # Stopped within 1 s of the page closing (0.5 s deadman + one tick + link latency).
+    assert s.safety.since - t_closed_robot < 1.0
+    wait_for(lambda: system.state(rid).body_speed == 0.0, 5, "the body to come to rest")
+
+
+def test_malformed_geojson_import_shows_an_error_and_changes_nothing(system, open_page
+                                                                     ) -> None:
+    st = system.station
+    t0 = time.monotonic()
+    page = open_page(st.url)
+    print("TIMING open", time.monotonic() - t0)
+    type_field(page, "Kept field")
+    page.get_by_role("button", name="Save field").click()
+    page.get_by_text("Saved field").wait_for()
+    before_db = st.db.run(lambda s: s.dump())
+    before_draft = list(st.panels.fields.draft.boundary)
+    page.get_by_text("Import GeoJSON / KML").click()
+    bad = json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {},
+         "geometry": {"type": "Polygon", "coordinates": [[[-3.7, 40.3], [-3.69, 40.3]]]}}]})
+    fill(page, "Paste", bad)
+    page.get_by_role("button", name="Import pasted text").click()
+    page.get_by_text("Import failed").wait_for()
+    page.get_by_text("Nothing was changed").wait_for()
+    assert st.db.run(lambda s: s.dump()) == before_db
+    assert st.panels.fields.draft.boundary == before_draft
+    fill(page, "Paste", "<kml><Document><Placemark>")  # truncated XML
+    page.get_by_role("button", name="Import pasted text").click()
+    page.get_by_text("Import failed (pasted text)").first.wait_for()
+    assert st.db.run(lambda s: s.dump()) == before_db
+
+
+def test_two_robots_commands_go_to_the_selected_one_only(system, open_page,
+                                                         tmp_path: Path) -> None:
+    st = system.station
+    teleop_1 = system.state("silo6-1").last_teleop_t
+    rest_1 = system.safety("silo6-1")
+    page = open_page(st.url)
+    page.get_by_role("tab", name="Telemetry").click()
+    for rid in ("silo6-1", "silo6-2"):
+        page.get_by_role("cell", name=rid, exact=False).first.wait_for()
+    choose(page, "Robot", "silo6-2")
+    wait_for(lambda: st.selected == "silo6-2", 5, "silo6-2 to be selected")
+    page.get_by_text("silo6-2: ").first.wait_for()
+    save_shot(page, tmp_path, "ui_two_robots.png")
+
+    page.get_by_role("tab", name="Drive").click()
+    page.get_by_label("Hold to drive").check()
+    wait_for(lambda: system.safety("silo6-2") == "teleop", 10, "silo6-2 to drive")
+    assert system.safety("silo6-1") == rest_1
+    page.get_by_label("Hold to drive").uncheck()
+    page.get_by_role("button", name="E-STOP", exact=True).click()
+    wait_for(lambda: system.safety("silo6-2") == "estopped", 10, "silo6-2 e-stopped")
+    time.sleep(0.5)
+    assert system.safety("silo6-1") == rest_1
+    # silo6-1 got no teleop command during the test.
+    assert system.state("silo6-1").last_teleop_t == teleop_1
