@@ -34,6 +34,8 @@ class RobotView:
     """(t [s], support (6,) bool) per sample, for the gait timing diagram."""
     footholds: deque = field(default_factory=lambda: deque(maxlen=60))
     """Recent touchdown points (x, y, z) [m, world]."""
+    touchdowns: int = 0
+    """Touchdowns seen since discovery (the foothold layer redraws when it changes)."""
     swept_xy: list = field(default_factory=list)
     """Body positions [m] while a coverage mission was sweeping (drawn as swept area)."""
 
@@ -78,6 +80,7 @@ class Fleet:
                 was = np.array([leg.support for leg in prev.legs], dtype=bool)
                 for i in np.flatnonzero(support & ~was):
                     view.footholds.append(st.legs[i].foot)
+                    view.touchdowns += 1
             view.state, view.rx_time = st, t_rx
             view.gait_history.append((st.t, support))
             if st.mission is not None and not st.mission.done and st.safety.state == "mission":

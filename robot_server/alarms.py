@@ -5,10 +5,9 @@ above the alarm threshold τ open or join a *cluster* (single linkage within
 ``link_radius_m`` over samples ≥ the low threshold, so one object seen on several passes is
 one cluster). A cluster *closes* when no sample of it has come for ``close_after_s`` (longer
 than the time between two passes over the same spot, 2 × pass time for the raster in
-``robot_server.scanning``). On closing, its objects are the signal peaks (local maxima over
-``peak_radius_m``, suppressed within ``separation_m`` of a stronger one), each located by
-the signal-weighted centroid of the samples above half its peak value (the half-maximum
-disc of a point target, ≈ 0.08 m across with the default coil): one alarm per peak.
+``robot_server.scanning``). On closing, its objects are found by peeling the signal peaks
+one at a time with a fit of the detector's response law (``locate_peaks``, ``dipole_fit``):
+one alarm per object.
 
 Alarm uncertainty (SPEC §1: ±0.02 m required): the head position covariance at the peak
 sample (EKF pose covariance through the arm kinematics, ``scanning.head_world_covariance``)
@@ -16,10 +15,10 @@ plus the pinpointing spread σ_pin² I; ``sigma_m`` = √λ_max of that 2 × 2 c
 1-σ radius of the circle that contains the ellipse.
 
 Closing the loop (SPEC §5): the moment a cluster is confirmed (``min_hits`` samples ≥ τ) the
-merger issues a *provisional* forbidden zone around its strongest sample, and again whenever
-the strongest sample moves, with radius object radius + pass spacing + k σ (the object lies
-within about half a pass spacing of the strongest sample once a pass has crossed it, and no
-foot reaches ground the current pass has not crossed). The final alarm adds a zone of
+merger issues a *provisional* forbidden zone at every local signal maximum of the cluster,
+and at each new one, with radius object radius + ``provisional_margin_m`` + k σ (the object
+lies within about half a pass spacing of its maximum once a pass has crossed it, and no foot
+reaches ground the current pass has not crossed). The final alarm adds a zone of
 radius object radius + k σ at the estimated position.
 """
 
@@ -238,7 +237,8 @@ def locate_peaks(
     Signals of neighbouring objects add, so objects are taken out one at a time (as CLEAN
     does in radio astronomy): the strongest local maximum ≥ τ of the residual signal is
     fitted (``dipole_fit`` over the samples within ``peak_radius_m`` of it with residual ≥
-    ``fit_support`` × its value), its predicted signal is subtracted from every sample, and the next
+    ``fit_support`` × its value, or a quarter of that when those lie on one pass), its
+    predicted signal is subtracted from every sample, and the next
     maximum is sought. Each object is then refitted once with all the others subtracted.
     A peak within ``separation_m`` of an accepted object is not a new object. When a fit is
     degenerate or lands farther than ``peak_radius_m`` from its peak sample, the half-maximum
@@ -250,10 +250,12 @@ def locate_peaks(
     objs: list[tuple[int, np.ndarray, DipoleFit | None, np.ndarray]] = []
 
     def fit_at(i: int, r: np.ndarray) -> tuple[np.ndarray, DipoleFit | None, np.ndarray]:
-        sel = near[i] & (r >= support * r[i])
-        f = dipole_fit(xy[sel], r[sel])
-        if f is not None and np.hypot(*(f.p0 - xy[i])) <= params.peak_radius_m:
-            return f.p0, f, sel
+        # A support on a single pass line is degenerate: widen it once to reach the next.
+        for frac in (support, support / 4):
+            sel = near[i] & (r >= frac * r[i])
+            f = dipole_fit(xy[sel], r[sel])
+            if f is not None and np.hypot(*(f.p0 - xy[i])) <= params.peak_radius_m:
+                return f.p0, f, sel
         half = 0.5 * r[i]
         sel = near[i] & (r >= half)
         w = r[sel] - half
@@ -338,7 +340,7 @@ class AlarmMerger:
         pass end peaks. A peak on such a sample is not reported: the response is truncated
         there, so its position is biased inward, and the object lies beyond this pass's
         extent — coverage lanes must overlap so that the neighbouring lane's passes reach
-        over it (lane spacing ≤ 2 × (``SweepParams.half_width_m`` − ``edge_m``)). Its
+        over it (lane spacing ≤ 2 × (``SweepParams.half_width_m`` − ``edge_m``) − 0.1 m). Its
         forbidden zones stay."""
         p = self.params
         t = np.asarray(t, dtype=float).reshape(-1)

@@ -9,9 +9,12 @@ path tracker on it tick by tick.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
 import uuid
 from dataclasses import dataclass
+from pathlib import Path
 
 from protocol.messages import CoverageMission, MissionLoadRequest, MissionProgress, PathMission
 from robot_server.gait.types import GaitCommand
@@ -82,3 +85,81 @@ class Mission:
         return MissionProgress(mission_id=self.mission_id, kind=self.kind,  # type: ignore[arg-type]
                                segment=self.segment, segments=len(segs), progress=frac,
                                done=self.done)
+
+
+def mission_record(mission: Mission, *, state: str, reason: str,
+                   pose: tuple[float, float, float],
+                   truth: tuple[float, float, float] | None) -> dict:
+    """The JSON-able record of ``mission`` that survives a robot-server restart: the planned
+    path (segments with their kind), speed, the segment reached, the safety ``state`` and
+    ``reason`` it was in, and the last estimated ``pose`` (x, y [m], yaw [rad]) plus the
+    simulator's ``truth`` (None on a real robot). The path is stored, not the request: a
+    coverage mission re-planned from another position would be a different path."""
+    return {
+        "version": 1, "mission_id": mission.mission_id, "kind": mission.kind,
+        "speed": mission.speed, "swath_m": mission.path.swath_m, "angle": mission.path.angle,
+        "segments": [[s.start[0], s.start[1], s.end[0], s.end[1], s.kind.value]
+                     for s in mission.path.segments],
+        "segment": mission.segment, "done": mission.done, "state": state, "reason": reason,
+        "pose": list(pose), "truth": None if truth is None else list(truth),
+    }
+
+
+def mission_from_record(rec: dict, params: TrackingParams | None = None) -> Mission:
+    """The ``Mission`` of a ``mission_record``, its tracker at the stored segment
+    (``ValueError`` naming the problem on a damaged record)."""
+    from robot_server.planning.path import Segment, SegmentKind
+
+    try:
+        if rec.get("version") != 1:
+            raise ValueError(f"unknown mission record version {rec.get('version')!r}")
+        segs = tuple(Segment((float(a), float(b)), (float(c), float(d)), SegmentKind(k))
+                     for a, b, c, d, k in rec["segments"])
+        path = CoveragePath(segs, swath_m=float(rec["swath_m"]), angle=float(rec["angle"]))
+        tp = dataclasses.replace(params or TrackingParams(), speed=float(rec["speed"]))
+        tracker = PathTracker(path, tp)
+        segment = int(rec["segment"])
+        if not 0 <= segment <= len(segs):
+            raise ValueError(f"segment {segment} outside 0..{len(segs)}")
+        tracker.segment = segment
+        return Mission(mission_id=str(rec["mission_id"]), kind=str(rec["kind"]), path=path,
+                       speed=float(rec["speed"]), tracker=tracker, segment=segment,
+                       done=bool(rec["done"]))
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"mission record: missing or malformed {e}") from None
+
+
+class MissionFile:
+    """The mission record on disk (``path``, JSON), replaced atomically: written to a
+    temporary file, fsync'ed, renamed over the old one — a crash leaves the old or the new
+    record, never half of one."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def save(self, rec: dict | None) -> None:
+        """Store ``rec`` (None: remove the record — no mission). ``OSError`` if the disk
+        refuses (the caller reports it)."""
+        if rec is None:
+            self.path.unlink(missing_ok=True)
+            return
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(rec, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
+
+    def load(self) -> dict | None:
+        """The stored record, or None when there is none (``ValueError`` if unreadable)."""
+        try:
+            text = self.path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return None
+        try:
+            rec = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"mission record {self.path}: not JSON ({e})") from None
+        if not isinstance(rec, dict):
+            raise ValueError(f"mission record {self.path}: not an object")
+        return rec

@@ -10,7 +10,12 @@ gates it through the safety state machine, runs the gait and commands the joints
 - serves the RPC queryable ``dylema/robot/<rid>/rpc/*`` (validated; precise error replies);
 - subscribes to the teleop stream and to the stations' liveliness (link-loss policy);
 - records every alarm in the SQLite outbox before publishing it (``record_alarm``);
-- takes the local e-stop from SIGUSR1 or from a file appearing (``estop_file``).
+- takes the local e-stop from SIGUSR1 or from a file appearing (``estop_file``);
+- keeps the loaded mission and its progress in a ``MissionFile`` (when given) so that a
+  restarted server restores it (``restore_mission``: resume or wait for the operator);
+- when the outbox cannot be written (disk full, read-only file), holds the alarm in memory,
+  freezes the robot (``estopped``/``fault``, reset refused until the outbox takes the held
+  alarms) and says so in ``event``s: an alarm is never dropped.
 
 Threads: Zenoh runs the callbacks on its own threads; they and the control loop share the
 robot's state under one lock, so an RPC acts between two ticks and its reply reports the state
@@ -20,6 +25,7 @@ it left. The control loop runs in the caller's thread (``run``).
 from __future__ import annotations
 
 import math
+import sqlite3
 import threading
 import time
 from collections.abc import Callable
@@ -37,7 +43,7 @@ from protocol.session import SessionOptions, open_session
 from robot_server.gait.types import GaitCommand, GaitMode, StopReason
 from robot_server.localization.nmea import GgaFix, parse_gga
 from robot_server.localization.odometry import PoseEstimate
-from robot_server.mission import Mission
+from robot_server.mission import Mission, MissionFile, mission_from_record, mission_record
 from robot_server.model import LEG_NAMES
 from robot_server.outbox import AlarmOutbox
 from robot_server.port import HardwarePort, SensorFrame
@@ -92,8 +98,8 @@ class RobotServer:
     def __init__(self, params: RuntimeParams, port: HardwarePort, controller: Any,
                  outbox: AlarmOutbox, *, datum: m.Datum | None = None,
                  localization: str = "ekf", estop_file: str | Path | None = None,
-                 tick_hooks: tuple[Callable[[RobotServer, SensorFrame, Any], None], ...] = ()
-                 ) -> None:
+                 tick_hooks: tuple[Callable[[RobotServer, SensorFrame, Any], None], ...] = (),
+                 mission_file: MissionFile | None = None) -> None:
         params.validate()
         self.params = params
         self.rid = params.robot_id
@@ -133,6 +139,12 @@ class RobotServer:
         self._decls: list[Any] = []
         self._bad_input_note = 0.0
         self._pending_events: list[tuple[str, str, str]] = []
+        self.mission_file = mission_file
+        self._saved_key: tuple | None = None
+        self._saved_t = -math.inf
+        self._save_failed = False
+        self._held_alarms: list[dict[str, Any]] = []
+        self._held_retry_t = -math.inf
 
     # ------------------------------------------------------------------ clock
     def uptime(self) -> float:
@@ -190,17 +202,71 @@ class RobotServer:
             self._pub_event.put(codec.encode(ev))
 
     def record_alarm(self, *, t: float, x: float, y: float, sigma_m: float, signal: float,
-                     fix_quality: int | None = None, hdop: float | None = None) -> m.Alarm:
+                     fix_quality: int | None = None, hdop: float | None = None
+                     ) -> m.Alarm | None:
         """Record an alarm durably in the outbox, then publish it on
         ``dylema/robot/<rid>/alarm/<id>``; returns it. ``t`` [s] robot time; ``x``, ``y`` [m]
         local frame; ``sigma_m`` [m]; ``signal`` detector signal; DGPS fix quality and HDOP
         default to the robot's current ones. The detector calls this (e.g. from a tick hook).
+
+        If the outbox cannot take it (``sqlite3.Error``: disk full, read-only, I/O error) the
+        alarm is held in memory, the robot freezes (``estopped``, reason ``fault``) and an
+        ``outbox_failed`` event says why; the held alarms are written (and published, with
+        their sequence numbers) as soon as the outbox accepts writes again. Returns None then.
         """
-        alarm = self.outbox.record_alarm(
-            t=t, x=x, y=y, sigma_m=sigma_m, signal=signal,
-            fix_quality=self._fix_quality if fix_quality is None else fix_quality,
-            hdop=self._hdop if hdop is None else hdop,
-            mission_id=self.mission.mission_id if self.mission else None, datum=self.datum)
+        fields = dict(t=t, x=x, y=y, sigma_m=sigma_m, signal=signal,
+                      fix_quality=self._fix_quality if fix_quality is None else fix_quality,
+                      hdop=self._hdop if hdop is None else hdop,
+                      mission_id=self.mission.mission_id if self.mission else None,
+                      datum=self.datum)
+        with self._lock:
+            if self._held_alarms:  # keep the order: older held alarms get the lower seq
+                self._held_alarms.append(fields)
+                return None
+            try:
+                alarm = self.outbox.record_alarm(**fields)
+            except sqlite3.Error as e:
+                self._held_alarms.append(fields)
+                self._outbox_failed(e)
+                return None
+        self._publish_alarm(alarm)
+        return alarm
+
+    def _outbox_failed(self, e: Exception) -> None:
+        text = (f"alarm outbox {self.outbox.path} not writable ({type(e).__name__}: {e}); "
+                f"{len(self._held_alarms)} alarm(s) held in memory, robot frozen until it is "
+                "writable again")
+        with self._lock:
+            if self._hold_q is None and self._last_q is not None:
+                self._hold_q = self._last_q.copy()
+            self.safety.fault(self.uptime(), self.tick_count, text)
+            self._teleop = None
+        self._pending_events.append(("error", "outbox_failed", text))
+
+    def _retry_held_alarms(self) -> None:
+        """Write the held alarms (oldest first) once the outbox accepts them again."""
+        now = self.uptime()
+        if not self._held_alarms or now - self._held_retry_t < 1.0:
+            return
+        self._held_retry_t = now
+        written: list[m.Alarm] = []
+        with self._lock:
+            try:
+                while self._held_alarms:
+                    written.append(self.outbox.record_alarm(**self._held_alarms[0]))
+                    self._held_alarms.pop(0)
+            except sqlite3.Error:
+                pass
+            left = len(self._held_alarms)
+        for alarm in written:
+            self._publish_alarm(alarm)
+        if written:
+            self.event("info" if not left else "warning", "outbox_recovered",
+                       f"alarm outbox writable again: {len(written)} held alarm(s) recorded, "
+                       f"{left} still held" + ("; reset the e-stop to continue" if not left
+                                               else ""))
+
+    def _publish_alarm(self, alarm: m.Alarm) -> None:
         if self._session is not None:
             # Block rather than drop under congestion: an alarm is worth the wait (and the
             # outbox replays it anyway).
@@ -292,6 +358,10 @@ class RobotServer:
                     if req.action == "engage":
                         self._engage_estop(local=False, by=req.station)
                     else:
+                        if self._held_alarms:
+                            raise Rejected(f"{len(self._held_alarms)} alarm(s) held in memory: "
+                                           "the alarm outbox is not writable; free the disk "
+                                           "first")
                         self.safety.reset_estop(now, tick)
                         self._hold_q = None
                 elif verb == "mode":
@@ -360,6 +430,73 @@ class RobotServer:
                              stall_timeout_s=p.stall_timeout_s, state_rate_hz=self.state_rate_hz,
                              control_period_s=self.params.period_s)
 
+    # ------------------------------------------------------------------ mission persistence
+    def _save_mission(self) -> None:
+        """Keep the mission record on disk: at once when the mission, its segment or the safety
+        state changes, otherwise every 2 s of robot time (the pose). A disk that refuses is
+        reported once (``mission_save_failed``); the mission goes on."""
+        if self.mission_file is None:
+            return
+        with self._lock:
+            st = self.safety.status
+            mis = self.mission
+            alive = mis is not None and not mis.done and st.reason not in (
+                Reason.MISSION_DONE, Reason.MISSION_ABORTED)
+            key = (mis.mission_id, mis.segment, st.state, st.reason) if alive else None
+            t = self._robot_t()
+            if key == self._saved_key and (key is None or t - self._saved_t < 2.0):
+                return
+            rec = None
+            if alive:
+                est, truth = self._estimate, getattr(self._frame, "truth", None)
+                pose = (0.0, 0.0, 0.0) if est is None else (
+                    float(est.x), float(est.y), float(est.yaw))
+                tp = None if truth is None else (float(truth.x), float(truth.y),
+                                                 float(truth.yaw))
+                rec = mission_record(mis, state=st.state.value, reason=st.reason.value,
+                                     pose=pose, truth=tp)
+        try:
+            self.mission_file.save(rec)
+        except OSError as e:
+            if not self._save_failed:
+                self._save_failed = True
+                self.event("warning", "mission_save_failed",
+                           f"mission record {self.mission_file.path} not written ({e}); a "
+                           "restart would not restore the mission")
+            return
+        self._save_failed = False
+        self._saved_key, self._saved_t = key, t
+
+    def restore_mission(self, rec: dict, policy: str = "wait") -> None:
+        """Restore the mission of a record left by a previous run of this robot server (see
+        ``MissionFile``). ``policy`` "wait" (default): the mission is loaded and paused until
+        an operator's ``mission.resume``; "resume": a mission that was running goes on at
+        once (one that was paused or stopped stays paused). A latched e-stop stays latched.
+        Every outcome is told in an ``event`` (``mission_restored``)."""
+        if policy not in ("wait", "resume"):
+            raise ValueError(f"restart_policy must be wait or resume, got {policy!r}")
+        mission = mission_from_record(rec)
+        was, why = str(rec.get("state")), str(rec.get("reason"))
+        with self._lock:
+            now, tick = self.uptime(), self.tick_count
+            self.mission = mission
+            self.safety.load_mission(now, tick)
+            self.safety.start(now, tick)
+            if was == "estopped":
+                self.safety.estop(now, tick, local=(why == "estop_local"),
+                                  detail="e-stop latched before the restart")
+                action = "e-stop kept latched (reset, then resume)"
+            elif policy == "resume" and was == "mission":
+                action = "mission resumed (restart policy resume)"
+            else:
+                self.safety.pause(now, tick)
+                action = "waiting for an operator's mission.resume"
+        self._flush_safety_events()
+        self.event("warning", "mission_restored",
+                   f"robot server restarted: mission {mission.mission_id} restored at segment "
+                   f"{mission.segment}/{len(mission.path)} (was {was}"
+                   f"{'' if why in ('none', 'None') else ': ' + why}); {action}")
+
     # ------------------------------------------------------------------ control loop
     def run(self, max_ticks: int | None = None) -> None:
         """Run the control loop at ``period_s / rate`` wall seconds per tick until ``stop``
@@ -418,6 +555,8 @@ class RobotServer:
             self.port.step(dt)
         for hook in self.tick_hooks:
             hook(self, frame, estimate)
+        self._retry_held_alarms()
+        self._save_mission()
         self._flush_safety_events()
         if self._pending_events:
             events, self._pending_events = self._pending_events, []
@@ -573,13 +712,18 @@ def _cov_of(estimate: PoseEstimate | None) -> tuple[float, ...]:
     return tuple(float(v) for v in np.asarray(estimate.P, float)[:3, :3].ravel())
 
 
-def build_simulated_robot(scenario_path: str | Path) -> tuple[HardwarePort, Any, m.Datum, str]:
+def build_simulated_robot(scenario_path: str | Path, *,
+                          start: tuple[float, float, float] | None = None
+                          ) -> tuple[HardwarePort, Any, m.Datum, str]:
     """The simulated robot of a scenario file: ``(port, controller, datum, localization)``.
 
     Builds what the headless runner builds (``sim.run.run_scenario``): the world, the backend
     (kinematic or MuJoCo) with its sensor suite, the robot's terrain map, the free gait and
     the localizer the scenario names. The scenario's ``mission`` is ignored: missions come over
-    Zenoh. Raises ``ValueError`` (``sim.scenario.ScenarioError``) naming a bad key.
+    Zenoh. ``start`` (x [m], y [m], yaw [rad]) replaces the scenario's start pose: a
+    restarted robot server puts the simulated robot back where it stood (a real robot does
+    not move when its computer restarts). Raises ``ValueError``
+    (``sim.scenario.ScenarioError``) naming a bad key.
     """
     from robot_server.controller import Controller
     from robot_server.gait.free_gait import FreeGait
@@ -590,6 +734,9 @@ def build_simulated_robot(scenario_path: str | Path) -> tuple[HardwarePort, Any,
     from sim.world import terrain_map_from
 
     sc = load_scenario(scenario_path)
+    if start is not None:
+        sc = replace(sc, start=replace(sc.start, x=float(start[0]), y=float(start[1]),
+                                       yaw_deg=math.degrees(float(start[2]))))
     robot = SILO6()
     world = sc.world()
     sensors = None
@@ -612,3 +759,25 @@ def build_simulated_robot(scenario_path: str | Path) -> tuple[HardwarePort, Any,
     controller = Controller(robot, gait, localizer, terrain_height=tmap.height)
     datum = m.Datum(epsg=sc.datum.epsg, easting=sc.datum.easting, northing=sc.datum.northing)
     return port, controller, datum, sc.localization
+
+
+def drill_alarm_hook(every_s: float) -> Callable[[RobotServer, SensorFrame, Any], None]:
+    """A tick hook that records a *drill* alarm every ``every_s`` [s] of robot time at the
+    robot's estimated position, with ``signal`` 0 (a real detection is ≥ the threshold τ = 1,
+    so drill alarms are told apart in the station's map). For operators' drills of the alarm
+    chain (robot outbox → link → station database) and for the fault tests; ``python -m
+    robot_server --drill-alarms-every S``."""
+    if not every_s > 0:
+        raise ValueError(f"drill alarm period must be > 0 s, got {every_s}")
+    last: list[float] = []
+
+    def hook(server: RobotServer, frame: SensorFrame, estimate: Any) -> None:
+        if not last:
+            last.append(frame.t)
+            return
+        if frame.t - last[0] >= every_s:
+            last[0] = frame.t
+            server.record_alarm(t=frame.t, x=float(estimate.x), y=float(estimate.y),
+                                sigma_m=float(getattr(estimate, "sigma_xy", 0.0)), signal=0.0)
+
+    return hook

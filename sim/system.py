@@ -1,6 +1,6 @@
 """The whole system on one machine: robot server(s) on the simulator plus the operator station.
 
-``python -m sim.system [--scenario scenarios/demo.json] [--robots 1] [--port 8080]
+``python -m sim.system [--scenario scenarios/station_demo.json] [--robots 1] [--port 8080]
 [--db station.db]`` starts, all on the loopback:
 
 1. the operator station in this process, its Zenoh session listening on
@@ -28,7 +28,7 @@ from pathlib import Path
 from operator_ui.app import Station, StationParams
 from protocol.session import SessionOptions
 
-DEFAULT_SCENARIO = "scenarios/demo.json"
+DEFAULT_SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "station_demo.json")
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -79,9 +79,11 @@ class System:
             self.robots.append(self._start_robot(f"silo6-{i + 1}"))
 
     def _start_robot(self, rid: str) -> subprocess.Popen:
+        outbox = Path(self.params.db_path).resolve().parent / f"outbox-{rid}.sqlite"
         cmd = [
             sys.executable, "-m", "robot_server", "--sim", self.params.scenario,
-            "--robot-id", rid, "--connect", self.endpoint, *self.params.robot_args,
+            "--robot-id", rid, "--outbox", str(outbox), "--connect", self.endpoint,
+            *self.params.robot_args,
         ]
         return subprocess.Popen(cmd, env={**os.environ, "PYTHONUNBUFFERED": "1"})
 

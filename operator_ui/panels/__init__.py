@@ -8,6 +8,7 @@ from __future__ import annotations
 import html
 from typing import TYPE_CHECKING
 
+import numpy as np
 import viser
 
 from operator_ui.panels.alarms import AlarmsPanel
@@ -95,6 +96,7 @@ class Panels:
         with tabs.add_tab("Alarms", viser.Icon.ALERT_TRIANGLE):
             self.alarms = AlarmsPanel(station)
         self._banner_html = ""
+        self._footholds_n = -1
 
         @self.robot.on_update
         def _(_: viser.GuiEvent) -> None:
@@ -143,6 +145,9 @@ class Panels:
         if banner != self._banner_html:
             self.banner.content = banner
             self._banner_html = banner
+        if view is not None and view.touchdowns != self._footholds_n:
+            self._footholds_n = view.touchdowns
+            st.scene.draw_footholds(np.array(list(view.footholds), float).reshape(-1, 3))
         self.mission.refresh()
         self.drive.refresh()
         self.telemetry.refresh()

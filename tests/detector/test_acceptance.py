@@ -36,12 +36,16 @@ def run_mission(tmp: Path, seed: int, backend: str = "kinematic") -> tuple[Minef
 
 
 @pytest.fixture(scope="module")
-def runner_ready(tmp_path_factory: pytest.TempPathFactory) -> None:
-    if not (ROOT / "sim" / "run.py").exists():
-        pytest.skip("no headless runner (sim/run.py) yet")
-    _, summary, _ = run_mission(tmp_path_factory.mktemp("probe"), 0)
-    if "mines" in summary.get("not_yet_used", []):
-        pytest.skip("the runner does not run the detector yet (summary not_yet_used: mines)")
+def runner_ready() -> None:
+    try:
+        from sim.run import not_yet_used
+        from sim.scenario import parse_scenario
+    except ImportError as exc:
+        pytest.skip(f"no headless runner yet ({exc})")
+    probe = parse_scenario({"field": FIELD, "mines": [{"x": 1, "y": 1}],
+                            "mission": {"type": "coverage", "swath_m": 0.75}})
+    if "mines" in not_yet_used(probe):
+        pytest.skip("the runner does not run the detector yet (sim.run.not_yet_used: mines)")
 
 
 def _rows(path: Path) -> list[dict]:

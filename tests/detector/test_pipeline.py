@@ -19,9 +19,9 @@ from sim.minefield import MinefieldParams, generate_minefield
 
 ROBOT = SILO6()
 SP = SweepParams()
-LANE_Y = (0.8, 1.9)
-"""Two lanes 1.1 m apart: pass extents ±(0.58 − 0.03) m overlap, as coverage must plan them
-(lane spacing ≤ 2 × 0.55 m); the field lies inside the pass extents."""
+LANE_Y = (0.8, 1.8)
+"""Two lanes 1.0 m apart: the pass extents ±(0.58 − 0.03) m overlap by 0.1 m, as coverage
+must plan them (lane spacing ≤ 2 × 0.55 − 0.1 m); the field lies inside the pass extents."""
 LENGTH = 6.0
 MINEFIELD = MinefieldParams(mine_density=0.5, clutter_density=0.3)
 """0.5 mines/m² (a dense pattern minefield) and 0.3 clutter items/m², uniform. Clustered
@@ -29,7 +29,7 @@ patches (0.6/m² in patches of σ 0.6 m) still defeat the peak separation: see d
 
 
 def _mission(seed: int):
-    field = [[0.0, 0.25], [LENGTH, 0.25], [LENGTH, 2.45], [0.0, 2.45]]
+    field = [[0.0, 0.25], [LENGTH, 0.25], [LENGTH, 2.35], [0.0, 2.35]]
     mf = generate_minefield(field, MINEFIELD, seed)
     det = DetectorSim(mf, DetectorParams(), seed=seed)
     terrain = TerrainMap(require_swept=True)

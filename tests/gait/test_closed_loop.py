@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gait_loop import Run, run_loop
+from kinematic_gait_loop import Run, run_loop  # tests/gait/kinematic_gait_loop.py
 
 from robot_server.gait import GaitCommand, GaitMode, GaitParams, StopReason
 from robot_server.model import SILO6

@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 import shapely
-from gait_loop import SCENARIOS, Run, fly  # tests/tracking/gait_loop.py
 from shapely.geometry import LineString, Point
+from tracking_gait_loop import SCENARIOS, Run, fly  # tests/tracking/tracking_gait_loop.py
 
 from robot_server.planning import SegmentKind, coverage_fraction, swept_area
 from robot_server.tracking import TrackingParams

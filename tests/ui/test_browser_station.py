@@ -45,16 +45,13 @@ def the_client(station: object) -> object:
 
 
 def type_field(page: object, name: str) -> None:
-    t0 = time.monotonic()
     fill(page, "Name", name)
-    print("TIMING name", time.monotonic() - t0)
     fill(page, "Country", "Spain")
     fill(page, "Region", "Madrid")
     # Typed as a list (one vertex per line), the quick way for a surveyed field.
     fill(page, "Vertex list", "\n".join(f"{x}, {y}" for x, y in FIELD))
     page.get_by_role("button", name="Add listed vertices").click()  # type: ignore[attr-defined]
     page.get_by_text("Boundary (4)").wait_for()  # type: ignore[attr-defined]
-    print("TIMING field typed", time.monotonic() - t0)
 
 
 def test_new_user_path_end_to_end(system, open_page, tmp_path: Path) -> None:
@@ -173,9 +170,7 @@ def test_closing_the_page_while_driving_stops_the_robot(system, open_page) -> No
 def test_malformed_geojson_import_shows_an_error_and_changes_nothing(system, open_page
                                                                      ) -> None:
     st = system.station
-    t0 = time.monotonic()
     page = open_page(st.url)
-    print("TIMING open", time.monotonic() - t0)
     type_field(page, "Kept field")
     page.get_by_role("button", name="Save field").click()
     page.get_by_text("Saved field").wait_for()
@@ -222,3 +217,58 @@ def test_two_robots_commands_go_to_the_selected_one_only(system, open_page,
     assert system.safety("silo6-1") == rest_1
     # silo6-1 got no teleop command during the test.
     assert system.state("silo6-1").last_teleop_t == teleop_1
+
+
+def test_alarm_review_and_export(system, open_page, tmp_path: Path) -> None:
+    """Alarms published by a robot over Zenoh are stored once, listed, reviewed with a note
+    (history kept with time) and exported through the browser as GeoJSON."""
+    from protocol import codec, keys
+    from protocol import messages as pm
+    from protocol.geo import Datum
+    from protocol.session import SessionOptions, open_session
+
+    st, rid = system.station, "silo6-1"
+    datum = Datum(32630, 459059.70, 4462629.82)
+    st.db.run(lambda s: s.add_field("Alarm field", datum=datum, boundary=FIELD))
+    st.db.run(lambda s: s.add_mission("m-alarm-test", robot_id=rid, kind="path",
+                                      field="Alarm field"))
+    base = st.db.run(lambda s: s.last_seq(rid)) + 1000
+    alarms = [pm.Alarm(id=f"{rid}-{base + i}", seq=base + i, t=100.0 + i, robot_id=rid,
+                       mission_id="m-alarm-test", x=1.1 + i, y=0.45, sigma_m=0.02,
+                       signal=2.0, fix_quality=4, hdop=0.9,
+                       datum=pm.Datum(epsg=32630, easting=459059.70, northing=4462629.82))
+              for i in range(3)]
+    with open_session(SessionOptions(connect=(system.endpoint,))) as z:
+        time.sleep(1.0)
+        for a in alarms + alarms[:1]:  # the first one twice: stored once
+            z.put(keys.alarm(rid, a.id), codec.encode(a))
+        wait_for(lambda: all(a.id in st.panels.alarms.rows for a in alarms), 10,
+                 "the alarms to be stored")
+    stored = st.db.run(lambda s: s.alarms(mission="m-alarm-test"))
+    assert [a.id for a in stored] == [a.id for a in alarms]
+
+    page = open_page(st.url)
+    page.get_by_role("tab", name="Alarms").click()
+    choose(page, "Filter: field", "Alarm field")
+    page.get_by_text("3 match the filter").wait_for()
+    target = alarms[1]
+    choose(page, "Alarm", f"{target.id} · unconfirmed · ({target.x:.2f}, {target.y:.2f})")
+    page.get_by_role("button", name="Fly to alarm").click()
+    wait_for(lambda: np.allclose(the_client(st).camera.look_at, (target.x, target.y, 0.0),
+                                 atol=1e-3), 10, "the camera to fly to the alarm")
+    choose(page, "New status", "confirmed")
+    fill(page, "Note", "PMN-2 found by the deminer team")
+    page.get_by_role("button", name="Set status").click()
+    page.get_by_text("PMN-2 found by the deminer team").wait_for()
+    hist = st.db.run(lambda s: s.status_history(target.id))
+    assert [h.status.value for h in hist] == ["unconfirmed", "confirmed"]
+    assert hist[-1].note == "PMN-2 found by the deminer team" and hist[-1].t > 1.6e9
+    save_shot(page, tmp_path, "ui_alarms.png")
+
+    with page.expect_download() as dl:
+        page.get_by_role("button", name="GeoJSON").click()
+    path = tmp_path / "export.geojson"
+    dl.value.save_as(path)
+    doc = json.loads(path.read_text())
+    ids = {f["properties"].get("id") for f in doc["features"]}
+    assert {a.id for a in alarms} <= ids
