@@ -147,7 +147,7 @@ class SILO6:
     wv_center_x_ends: float = 0.42
     wv_center_y_ends: float = 0.38
     wv_center_y_middle: float = 0.50
-    wv_half_x: float = 0.12
+    wv_half_x: float = 0.18
     wv_half_y: float = 0.06
     wv_z_min: float = -0.38
     wv_z_max: float = -0.18

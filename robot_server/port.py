@@ -111,3 +111,31 @@ class HardwarePort(Protocol):
     def close(self) -> None:
         """Release resources."""
         ...
+
+
+@dataclass(frozen=True)
+class DetectorSamples:
+    """Metal detector readings of one control period (``SensorFrame.extras["detector"]``).
+
+    ``t`` (K,) [s] sample times; ``head_body`` (K, 3) [m] the head positions commanded for
+    them (body frame, as sent with ``ScanningPort.command_arm``); ``signal`` (K,) detector
+    signal [detector units, alarm threshold τ = 1]; ``head_height`` (K,) [m] head height
+    above the ground measured by the head's IR sensors (thesis B.3.1).
+    """
+
+    t: np.ndarray
+    head_body: np.ndarray
+    signal: np.ndarray
+    head_height: np.ndarray
+
+
+@runtime_checkable
+class ScanningPort(Protocol):
+    """A ``HardwarePort`` with the scanning arm and its metal detector (issue 8). The robot
+    commands the head's path for the next period before ``step``; the readings along it come
+    back in the next frame's ``extras["detector"]`` (a ``DetectorSamples``)."""
+
+    def command_arm(self, t: np.ndarray, head_body: np.ndarray) -> None:
+        """Head samples for the next period: times ``t`` (K,) [s] and head centres
+        ``head_body`` (K, 3) [m, body frame]."""
+        ...

@@ -286,9 +286,15 @@ class RobotServer:
             else:
                 self._stations.discard(sid)
             n = len(self._stations)
+            st = self.safety.status
+        # A station that (re)connects learns at once why the robot is where it is: the events
+        # of a link outage were published while nobody could hear them.
+        now = (f"; robot {st.state.value}" + (f" ({st.reason.value}" + (
+            f": {st.detail})" if st.detail else ")") if st.reason is not Reason.NONE else "")
+            if sample.kind == zenoh.SampleKind.PUT else "")
         self.event("info", "station_" + ("up" if sample.kind == zenoh.SampleKind.PUT else "down"),
                    f"station {sid} {'connected' if sample.kind == zenoh.SampleKind.PUT else 'lost'}"
-                   f" ({n} alive)")
+                   f" ({n} alive){now}")
 
     def _on_teleop(self, sample: zenoh.Sample) -> None:
         try:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
+from robot_server.port import BodyPose, DetectorSamples
 from sim.minefield import Minefield
 
 
@@ -162,3 +163,41 @@ class DetectorSim:
                 s = (p.gain_per_g * self._metal[near][None, :] / (q * q * q)).sum(axis=1)
         noise = self._rng.normal(0.0, p.noise_sigma, k) if p.noise_sigma > 0 else 0.0
         return s + noise, h
+
+
+class DetectorHead:
+    """The simulated scanning arm's head behind a backend's ``ScanningPort.command_arm``.
+
+    ``command(t, head_body)`` stores the head path the robot asked for the next period;
+    ``sense(pose)`` reads the detector along it with the body at its *true* ``pose`` (only the
+    simulator knows where the head really is); ``take()`` returns the readings once (the
+    backend puts them in the next frame's ``extras["detector"]``).
+    """
+
+    def __init__(self, detector: DetectorSim) -> None:
+        self.detector = detector
+        self._cmd: tuple[np.ndarray, np.ndarray] | None = None
+        self._out: DetectorSamples | None = None
+
+    def command(self, t: np.ndarray, head_body: np.ndarray) -> None:
+        """The head path: sample times ``t`` (K,) [s], centres ``head_body`` (K, 3) [m]."""
+        tt = np.asarray(t, dtype=float).reshape(-1)
+        hb = np.asarray(head_body, dtype=float).reshape(-1, 3)
+        if len(tt) != len(hb) or not (np.isfinite(tt).all() and np.isfinite(hb).all()):
+            raise ValueError(f"command_arm: need finite t (K,) and head_body (K, 3), got "
+                             f"{tt.shape} and {hb.shape}")
+        self._cmd = (tt, hb)
+
+    def sense(self, pose: BodyPose) -> None:
+        """Read the detector along the commanded path with the body at ``pose`` (true)."""
+        if self._cmd is None:
+            return
+        t, hb = self._cmd
+        self._cmd = None
+        sig, h = self.detector.sense(pose.to_world(hb)[:, :2])
+        self._out = DetectorSamples(t, hb, sig, h)
+
+    def take(self) -> DetectorSamples | None:
+        """The readings of the last sensed period (None if none since the last call)."""
+        out, self._out = self._out, None
+        return out

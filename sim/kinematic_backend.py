@@ -19,7 +19,10 @@ feet put it.
 sensor suite is given — its compass, inclinometer, DGPS NMEA and quantized encoders. Extras:
 ``touchdowns`` (tuple of (leg, x, y, z) true world touchdowns since the previous read),
 ``gait_state`` ("support" | "tripod1" | "tripod2"), ``backlash_slides`` (tuple of (t, slide_m)
-since the previous read) and, with sensors, ``dgps_truth`` (``SensorReadings.dgps_truth``).
+since the previous read), with sensors ``dgps_truth`` (``SensorReadings.dgps_truth``) and, with
+a ``detector`` (``sim.detector.DetectorSim``), ``detector``: the ``robot_server.port.
+DetectorSamples`` along the head path sent with ``command_arm`` before the last ``step``
+(the head follows the commanded path exactly from the body's true pose at the step's start).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import numpy as np
 
 from robot_server.model import SILO6
 from robot_server.port import BodyPose, SensorFrame
+from sim.detector import DetectorHead
 from sim.effects import Backlash, Effect, FootSlip, gait_state
 from sim.world import World
 
@@ -89,6 +93,7 @@ class KinematicBackend:
         sensors: Any = None,
         seed: int = 0,
         lift_tol_m: float = 5e-4,
+        detector: Any = None,
     ) -> None:
         self.world = world
         self.robot = robot or SILO6()
@@ -98,6 +103,7 @@ class KinematicBackend:
         self._backlash = tuple(e for e in self.effects if isinstance(e, Backlash))
         self._slip = tuple(e for e in self.effects if isinstance(e, FootSlip))
         self.sensors = sensors
+        self._head = None if detector is None else DetectorHead(detector)
         self._rng = np.random.default_rng(seed)
         self.lift_tol_m = float(lift_tol_m)
         start = start or BodyPose(0.0, 0.0)
@@ -142,6 +148,9 @@ class KinematicBackend:
             s = self.sensors.measure(self._t, pose, q)
             compass, incl, nmea, q = s.compass_v, s.inclinometer, tuple(s.nmea), s.joint_angles
             extras["dgps_truth"] = s.dgps_truth
+        samples = None if self._head is None else self._head.take()
+        if samples is not None:
+            extras["detector"] = samples
         self._touchdowns.clear()
         self._slides.clear()
         return SensorFrame(
@@ -163,11 +172,21 @@ class KinematicBackend:
             raise ValueError(f"joint_targets must be a finite (6, 3) array, got {q.shape}")
         self._q = q.copy()
 
+    def command_arm(self, t: np.ndarray, head_body: np.ndarray) -> None:
+        """``robot_server.port.ScanningPort``: the detector head's path for the next period,
+        sample times ``t`` (K,) [s] and head centres ``head_body`` (K, 3) [m, body frame]; the
+        readings (``DetectorSamples``) come in the next ``read().extras["detector"]``. No-op
+        without a detector."""
+        if self._head is not None:
+            self._head.command(t, head_body)
+
     def step(self, dt: float) -> None:
         """Advance by ``dt`` [s]: joints reach their targets, lift-offs, body fit, touchdowns,
         effects."""
         if dt <= 0:
             raise ValueError(f"dt must be > 0, got {dt}")
+        if self._head is not None:  # the head follows its path from the current true pose
+            self._head.sense(self.truth_pose())
         b_cmd = self.robot.forward_kinematics(self._q)
         # A foot that met the ground part-way through a step is blocked there: it sits
         # ``_blocked`` short of its command while it stays down. Raising the command first

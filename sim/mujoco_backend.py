@@ -34,7 +34,10 @@ Imperfections (``effects``), each named, seeded and configurable:
 previous read), ``gait_state`` ("support" | "tripod1" | "tripod2"), ``backlash_slides``
 (tuple of (t, slide_m)), ``contact_force`` (6,) [N] normal foot forces, ``com`` (3,) [m, world]
 whole-robot centre of mass, ``foot_slips`` (tuple of (t, leg, dx, dy)), and with a sensor
-suite ``dgps_truth`` (as the kinematic backend).
+suite ``dgps_truth`` (as the kinematic backend); with a ``detector`` (``sim.detector.DetectorSim``)
+``detector``: the ``robot_server.port.DetectorSamples`` along the head path sent with
+``command_arm`` before the last ``step`` (the scanning arm is not in the MJCF: the head
+follows the commanded path exactly from the body's true pose at the start of the step).
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ from shapely.geometry import Polygon
 from robot_server.model import LEG_NAMES, SILO6, TRIPODS
 from robot_server.port import BodyPose, SensorFrame
 from sim import mjcf
+from sim.detector import DetectorHead
 from sim.effects import Backlash, FootSlip, gait_state
 from sim.world import World
 
@@ -299,6 +303,7 @@ class MujocoBackend:
         sensors: Any = None,
         seed: int = 0,
         params: MujocoParams | None = None,
+        detector: Any = None,
     ) -> None:
         self.world = world
         self.robot = robot or SILO6()
@@ -312,6 +317,7 @@ class MujocoBackend:
         self._backlash = tuple(e for e in self.effects if isinstance(e, Backlash))
         self._slip = tuple(e for e in self.effects if isinstance(e, FootSlip))
         self.sensors = sensors
+        self._head = None if detector is None else DetectorHead(detector)
         self._rng = np.random.default_rng(seed)
         start = start or BodyPose(0.0, 0.0)
 
@@ -397,6 +403,9 @@ class MujocoBackend:
             s = self.sensors.measure(self.t, pose, q)
             compass, incl, nmea, q = s.compass_v, s.inclinometer, tuple(s.nmea), s.joint_angles
             extras["dgps_truth"] = s.dgps_truth
+        samples = None if self._head is None else self._head.take()
+        if samples is not None:
+            extras["detector"] = samples
         self._touchdowns.clear()
         self._slides.clear()
         self._slips.clear()
@@ -420,11 +429,21 @@ class MujocoBackend:
         self._q_cmd = q.copy()
         self._apply_ctrl()
 
+    def command_arm(self, t: np.ndarray, head_body: np.ndarray) -> None:
+        """``robot_server.port.ScanningPort``: the detector head's path for the next period,
+        sample times ``t`` (K,) [s] and head centres ``head_body`` (K, 3) [m, body frame]; the
+        readings (``DetectorSamples``) come in the next ``read().extras["detector"]``. No-op
+        without a detector."""
+        if self._head is not None:
+            self._head.command(t, head_body)
+
     def step(self, dt: float) -> None:
         """Advance by ``dt`` [s]: ``round(dt / timestep)`` physics steps, then contact
         detection, touchdowns and effects."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
+        if self._head is not None:  # the head follows its path from the current true pose
+            self._head.sense(self.truth_pose())
         n = max(1, int(round(dt / self.dt_physics)))
         m, d = self.model, self.data
         watch = bool(self._slip) and bool(self._airborne.any())

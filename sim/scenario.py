@@ -13,6 +13,18 @@ plus these optional extension keys (additive to the contract):
 - ``terrain_map``: ``{"uncertainty_m": I_T, "height_error_m": RMS map error}`` (3.4).
 - ``mission.distance_m`` for ``open_loop``: stop after this distance along the estimate.
 - ``localization_config``: ``robot_server.localization.LocalizationConfig.from_dict`` block.
+- ``minefield``: a seeded random minefield inside ``field`` (``sim.minefield.generate_minefield``),
+  ``{"density_per_m2", "clutter_per_m2", "seed", "clusters", "cluster_sigma_m", "depth_m":
+  [min, max], "metal_g": [min, max], "radius_m": [min, max], "min_separation_m",
+  "edge_margin_m"}`` (all optional; defaults of ``MinefieldParams``, seed = the scenario's),
+  added to the listed ``mines``/``clutter``. Mine entries take an optional ``radius_m``.
+- ``sensors.detector``: ``sim.detector.DetectorParams`` overrides (``gain_per_g``,
+  ``coil_radius_m``, ``threshold``, ``noise_sigma``, ``head_height_m``,
+  ``head_height_sigma_m``, ``head_height_band_m``).
+
+Detection (the scanning arm, alarms, and feet on swept ground only) runs when the scenario
+has buried objects (``mines``, ``clutter``, ``minefield``) or a ``sensors.detector`` block
+(``Scenario.detection``).
 
 ``load_scenario(path)`` / ``parse_scenario(dict)`` return a frozen ``Scenario`` or raise
 ``ScenarioError`` whose message is one line naming the key (``mission.points[2]: …``).
@@ -30,9 +42,11 @@ from typing import Any, Literal
 from protocol.geo import Datum
 from robot_server.gait.params import GaitParams
 from robot_server.localization import LocalizationConfig
+from sim.detector import DetectorParams
 from sim.effects import Effect, effect_from_dict
+from sim.minefield import BuriedObject, Minefield, MinefieldParams, ObjectKind, generate_minefield
 from sim.sensors import SensorsConfig
-from sim.world import SAFETY_FACTOR_DEFAULT, Clutter, ForbiddenZone, Mine, TerrainSpec, World
+from sim.world import SAFETY_FACTOR_DEFAULT, ForbiddenZone, TerrainSpec, World
 
 Backend = Literal["kinematic", "mujoco"]
 LocalizationKind = Literal["ekf", "dr1", "dr2", "odometry", "truth"]
@@ -72,6 +86,14 @@ class Mission:
 
 
 @dataclass(frozen=True)
+class MinefieldSpec:
+    """The ``minefield`` block: generator parameters and its seed."""
+
+    params: MinefieldParams = MinefieldParams()
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class TerrainMapSpec:
     """The robot's terrain belief: uncertainty I_T [m] and the RMS error of its heights [m]."""
 
@@ -92,8 +114,12 @@ class Scenario:
     terrain: TerrainSpec = TerrainSpec()
     field: tuple[Point, ...] | None = None
     forbidden: tuple[ForbiddenZone, ...] = ()
-    mines: tuple[Mine, ...] = ()
-    clutter: tuple[Clutter, ...] = ()
+    mines: tuple[BuriedObject, ...] = ()
+    clutter: tuple[BuriedObject, ...] = ()
+    minefield_spec: MinefieldSpec | None = None
+    """The ``minefield`` generator block (None = only the listed mines and clutter)."""
+    detector: DetectorParams = DetectorParams()
+    """``sensors.detector`` (defaults: ``DetectorParams()``)."""
     obstacles: tuple[tuple[Point, ...], ...] = ()
     start: Start = Start()
     speed_mps: float = 0.05
@@ -108,17 +134,34 @@ class Scenario:
     keys: frozenset[str] = frozenset()
     """The top-level keys the file actually gave."""
 
+    @property
+    def detection(self) -> bool:
+        """Whether the scanning arm and the alarm pipeline run (and feet land only on swept
+        ground): the scenario has buried objects or a ``sensors.detector`` block."""
+        return bool(self.mines or self.clutter or self.minefield_spec is not None
+                    or "detector" in self.sensors)
+
+    def minefield(self) -> Minefield:
+        """The buried objects: the listed mines and clutter plus the generated ones."""
+        objects = list(self.mines) + list(self.clutter)
+        field_xy = self.field or ()
+        if self.minefield_spec is not None and self.field is not None:
+            gen = generate_minefield(self.field, self.minefield_spec.params,
+                                     self.minefield_spec.seed)
+            objects.extend(gen.objects)
+        return Minefield(tuple(field_xy), tuple(objects))
+
     def world(self) -> World:
         """The true world of this scenario."""
         return World.build(self.terrain, self.field, self.forbidden, self.obstacles,
-                           self.mines, self.clutter)
+                           minefield=self.minefield())
 
 
 # ---------------------------------------------------------------------- parsing helpers
 TOP_KEYS = (
     "seed", "backend", "duration_s", "dt_s", "datum", "terrain", "field", "forbidden", "mines",
     "clutter", "obstacles", "start", "speed_mps", "localization", "sensors", "mission",
-    "effects", "gait", "terrain_map", "localization_config",
+    "effects", "gait", "terrain_map", "localization_config", "minefield",
 )
 
 
@@ -258,30 +301,14 @@ def parse_scenario(d: Any) -> Scenario:
         s = _num(z, "safety_m", key, SAFETY_FACTOR_DEFAULT * r, r, 10.0)
         zones.append(ForbiddenZone(_num(z, "x", key, None), _num(z, "y", key, None), r, s))
     kw["forbidden"] = tuple(zones)
-    mines = []
-    for i, m in enumerate(_list(d, "mines")):
-        key = f"mines[{i}]"
-        m = _obj(m, key, ("x", "y", "depth_m", "metal_g", "radius_m"))
-        for k in ("x", "y"):
-            if k not in m:
-                raise _err(f"{key}.{k}", "missing (required)")
-        mines.append(Mine(_num(m, "x", key, None), _num(m, "y", key, None),
-                          _num(m, "depth_m", key, 0.05, 0.0, 1.0),
-                          _num(m, "metal_g", key, 1.0, 0.0, 1e5),
-                          _num(m, "radius_m", key, 0.04, 0.0, 1.0, lo_open=True)))
-    kw["mines"] = tuple(mines)
-    clutter = []
-    for i, c in enumerate(_list(d, "clutter")):
-        key = f"clutter[{i}]"
-        c = _obj(c, key, ("x", "y", "metal_g", "depth_m", "radius_m"))
-        for k in ("x", "y"):
-            if k not in c:
-                raise _err(f"{key}.{k}", "missing (required)")
-        clutter.append(Clutter(_num(c, "x", key, None), _num(c, "y", key, None),
-                               _num(c, "metal_g", key, 0.5, 0.0, 1e5),
-                               _num(c, "depth_m", key, 0.02, 0.0, 1.0),
-                               _num(c, "radius_m", key, 0.01, 0.0, 1.0, lo_open=True)))
-    kw["clutter"] = tuple(clutter)
+    kw["mines"] = tuple(_buried(m, f"mines[{i}]", ObjectKind.MINE)
+                        for i, m in enumerate(_list(d, "mines")))
+    kw["clutter"] = tuple(_buried(c, f"clutter[{i}]", ObjectKind.CLUTTER)
+                          for i, c in enumerate(_list(d, "clutter")))
+    if "minefield" in d:
+        if "field" not in kw:
+            raise _err("field", "missing (required for a 'minefield' generator)")
+        kw["minefield_spec"] = _minefield(d["minefield"], kw["seed"])
     obstacles = []
     for i, o in enumerate(_list(d, "obstacles")):
         key = f"obstacles[{i}]"
@@ -302,6 +329,8 @@ def parse_scenario(d: Any) -> Scenario:
         except ValueError as exc:
             raise _err("sensors", str(exc).removeprefix("sensors: ")) from None
         kw["sensors"] = sd
+        if "detector" in sd:
+            kw["detector"] = _detector(sd["detector"])
     if "localization_config" in d:
         try:
             LocalizationConfig.from_dict(d["localization_config"])
@@ -320,6 +349,75 @@ def parse_scenario(d: Any) -> Scenario:
         raise _err("mission", "missing (required)")
     kw["mission"] = _mission(d["mission"], kw.get("field"))
     return Scenario(**kw)
+
+
+def _buried(e: Any, key: str, kind: ObjectKind) -> BuriedObject:
+    """A mine or clutter entry (DESIGN: ``{"x", "y", "depth_m", "metal_g"}`` + ``radius_m``)."""
+    e = _obj(e, key, ("x", "y", "depth_m", "metal_g", "radius_m"))
+    for k in ("x", "y"):
+        if k not in e:
+            raise _err(f"{key}.{k}", "missing (required)")
+    mine = kind is ObjectKind.MINE
+    return BuriedObject(_num(e, "x", key, None), _num(e, "y", key, None),
+                        _num(e, "depth_m", key, 0.05 if mine else 0.02, 0.0, 1.0),
+                        _num(e, "metal_g", key, 1.0 if mine else 0.5, 0.0, 1e5),
+                        _num(e, "radius_m", key, 0.04 if mine else 0.01, 0.0, 1.0,
+                             lo_open=True), kind)
+
+
+def _interval(d: dict, k: str, key: str, default: tuple[float, float], lo: float,
+              hi: float) -> tuple[float, float]:
+    name = f"{key}.{k}"
+    if k not in d:
+        return default
+    v = d[k]
+    if (not isinstance(v, list) or len(v) != 2
+            or any(isinstance(c, bool) or not isinstance(c, int | float) for c in v)):
+        raise _err(name, f"expected [min, max] numbers, got {v!r}")
+    a, b = float(v[0]), float(v[1])
+    if not (lo <= a <= b <= hi):
+        raise _err(name, f"must satisfy {lo} <= min <= max <= {hi}, got {v!r}")
+    return (a, b)
+
+
+def _minefield(v: Any, seed: int) -> MinefieldSpec:
+    key = "minefield"
+    g = _obj(v, key, ("density_per_m2", "clutter_per_m2", "seed", "clusters",
+                      "cluster_sigma_m", "depth_m", "metal_g", "radius_m", "min_separation_m",
+                      "edge_margin_m"))
+    b = MinefieldParams()
+    params = MinefieldParams(
+        mine_density=_num(g, "density_per_m2", key, b.mine_density, 0.0, 5.0),
+        clutter_density=_num(g, "clutter_per_m2", key, b.clutter_density, 0.0, 50.0),
+        clusters=_int(g, "clusters", key, b.clusters, 0, 1000),
+        cluster_sigma_m=_num(g, "cluster_sigma_m", key, b.cluster_sigma_m, 0.0, 100.0,
+                             lo_open=True),
+        depth_m=_interval(g, "depth_m", key, b.depth_m, 0.0, 1.0),
+        metal_g=_interval(g, "metal_g", key, b.metal_g, 1e-6, 1e5),
+        radius_m=_interval(g, "radius_m", key, b.radius_m, 1e-4, 1.0),
+        min_separation_m=_num(g, "min_separation_m", key, b.min_separation_m, 0.0, 10.0),
+        edge_margin_m=_num(g, "edge_margin_m", key, b.edge_margin_m, 0.0, 10.0),
+    )
+    return MinefieldSpec(params, _int(g, "seed", key, seed, 0, 2**32 - 1))
+
+
+def _detector(v: Any) -> DetectorParams:
+    key = "sensors.detector"
+    fields = tuple(DetectorParams.__dataclass_fields__)
+    g = _obj(v, key, fields)
+    b = DetectorParams()
+    kw: dict[str, Any] = {}
+    for k in fields:
+        if k == "head_height_band_m":
+            kw[k] = _interval(g, k, key, b.head_height_band_m, 0.0, 1.0)
+        else:
+            kw[k] = _num(g, k, key, getattr(b, k), 0.0, 1e6)
+    params = DetectorParams(**kw)
+    try:
+        params.validate()
+    except ValueError as exc:
+        raise _err(key, str(exc)) from None
+    return params
 
 
 def _effect(e: Any, i: int) -> Effect:

@@ -2,7 +2,8 @@
 
 A ``World`` holds what the simulator knows and the robot may not: the true height field, the
 forbidden zones (known to the robot from the start), obstacles, the field polygon and the buried
-mines and metal clutter (known only to the simulator; the detector of a later issue reads them).
+mines and metal clutter (a ``sim.minefield.Minefield``, known only to the simulator; the
+detector model ``sim.detector`` reads it).
 
 Everything is in the local world frame (east, north, up metres from the field datum) and SI
 units. ``World.height`` is vectorized and smooth, so any backend (kinematic or MuJoCo) can sample
@@ -20,6 +21,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from robot_server.gait.terrain import TerrainMap
+from sim.minefield import BuriedObject, Minefield
 
 TerrainType = Literal["flat", "slope", "rough"]
 
@@ -127,32 +129,9 @@ class ForbiddenZone:
 
 
 @dataclass(frozen=True)
-class Mine:
-    """A buried mine, known only to the simulator: position [m, world], burial depth [m],
-    metal content [g], horizontal radius [m] (read by the detector of a later issue)."""
-
-    x: float
-    y: float
-    depth_m: float = 0.05
-    metal_g: float = 1.0
-    radius_m: float = 0.04
-
-
-@dataclass(frozen=True)
-class Clutter:
-    """Metal clutter on or in the ground (false alarms for the detector): position [m],
-    metal content [g], depth [m], horizontal radius [m]."""
-
-    x: float
-    y: float
-    metal_g: float = 0.5
-    depth_m: float = 0.02
-    radius_m: float = 0.01
-
-
-@dataclass(frozen=True)
 class World:
-    """The true world: terrain, field, forbidden zones, obstacles, mines, clutter.
+    """The true world: terrain, field, forbidden zones, obstacles and the buried objects
+    (``minefield``: mines and clutter, ``sim.minefield``).
 
     Build it with ``World.build`` (or ``sim.scenario.Scenario.world()``).
     """
@@ -161,14 +140,23 @@ class World:
     field: Polygon | None = None
     forbidden: tuple[ForbiddenZone, ...] = ()
     obstacles: tuple[Polygon, ...] = ()
-    mines: tuple[Mine, ...] = ()
-    clutter: tuple[Clutter, ...] = ()
+    minefield: Minefield = Minefield((), ())
     _zones: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
     """(n, 4) x, y, radius, safety radius, for vectorized tests."""
 
     def __post_init__(self) -> None:
         z = np.array([[f.x, f.y, f.radius_m, f.safety_m] for f in self.forbidden], float)
         object.__setattr__(self, "_zones", z.reshape(-1, 4))
+
+    @property
+    def mines(self) -> tuple[BuriedObject, ...]:
+        """The buried mines (``minefield.mines``)."""
+        return self.minefield.mines
+
+    @property
+    def clutter(self) -> tuple[BuriedObject, ...]:
+        """The metal clutter (``minefield.clutter``)."""
+        return self.minefield.clutter
 
     @classmethod
     def build(
@@ -179,11 +167,13 @@ class World:
         obstacles: Any = (),
         mines: Any = (),
         clutter: Any = (),
+        minefield: Minefield | None = None,
     ) -> World:
         """A world from plain data: ``field`` and each obstacle as [[x, y], …] [m] (or shapely
         polygons); ``forbidden`` as ``ForbiddenZone`` or dicts ``{"x", "y", "radius_m",
-        "safety_m"?}`` (default safety radius = 3 × radius); mines/clutter as dataclasses or
-        dicts with their fields."""
+        "safety_m"?}`` (default safety radius = 3 × radius); ``mines``/``clutter`` as
+        ``sim.minefield.BuriedObject`` or scenario dicts (``{"x", "y", "depth_m"?,
+        "metal_g"?, "radius_m"?}``), added to ``minefield``'s objects."""
         zones = []
         for f in forbidden:
             if isinstance(f, ForbiddenZone):
@@ -196,13 +186,29 @@ class World:
                         float(f.get("safety_m", SAFETY_FACTOR_DEFAULT * r)),
                     )
                 )
+        fpoly = None if field is None else _polygon(field)
+        objects = list(minefield.objects) if minefield is not None else []
+        dicts: dict[str, list] = {"mines": [], "clutter": []}
+        for key, entries in (("mines", mines), ("clutter", clutter)):
+            for o in entries:
+                if isinstance(o, BuriedObject):
+                    objects.append(o)
+                else:
+                    dicts[key].append(dict(o))
+        if dicts["mines"] or dicts["clutter"]:
+            objects.extend(Minefield.from_scenario(dicts).objects)
+        if minefield is not None and minefield.field:
+            field_xy = minefield.field
+        elif fpoly is not None:
+            field_xy = tuple(map(tuple, np.asarray(fpoly.exterior.coords)[:-1].tolist()))
+        else:
+            field_xy = ()
         return cls(
             terrain=Terrain(terrain or TerrainSpec()),
-            field=None if field is None else _polygon(field),
+            field=fpoly,
             forbidden=tuple(zones),
             obstacles=tuple(_polygon(o) for o in obstacles),
-            mines=tuple(m if isinstance(m, Mine) else Mine(**m) for m in mines),
-            clutter=tuple(c if isinstance(c, Clutter) else Clutter(**c) for c in clutter),
+            minefield=Minefield(field_xy, tuple(objects)),
         )
 
     def height(self, xy: np.ndarray) -> np.ndarray:
@@ -254,13 +260,16 @@ def terrain_map_from(
     uncertainty_m: float = 0.01,
     height_error_m: float = 0.0,
     seed: int = 0,
+    require_swept: bool = False,
 ) -> TerrainMap:
     """The robot's belief of the terrain (SPEC §2 3.4): a ``robot_server.gait.terrain.TerrainMap``
     with the known forbidden zones declared and heights H_TM sampled from the true terrain.
 
     The map's heights differ from the truth by a smooth seeded error of RMS
     ``height_error_m`` [m] (0 = a perfect map), clipped inside the map's uncertainty
-    I_T = ``uncertainty_m`` [m] (H_TM − I_T < H_true < H_TM + I_T).
+    I_T = ``uncertainty_m`` [m] (H_TM − I_T < H_true < H_TM + I_T). ``require_swept``: the
+    feet may only land on ground the metal detector has swept (issue 8; the scanning unit
+    marks it, ``robot_server.scanning.ScanningUnit``).
     """
     if height_error_m < 0 or uncertainty_m < 0:
         raise ValueError("height_error_m and uncertainty_m must be >= 0")
@@ -276,7 +285,7 @@ def terrain_map_from(
         # The map error stays inside the map's declared uncertainty I_T (3.4).
         return h if error is None else h + np.clip(error.height(xy), -bound, bound)
 
-    tm = TerrainMap.from_function(belief, uncertainty=uncertainty_m)
+    tm = TerrainMap(belief, uncertainty_m, require_swept=require_swept)
     for z in world.forbidden:
         tm.add_forbidden(z.x, z.y, z.radius_m, z.safety_m)
     return tm

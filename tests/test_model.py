@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from robot_server.model import LEG_NAMES, TRIPODS, SILO6, candidate_footholds
+from robot_server.model import LEG_NAMES, SILO6, TRIPODS, candidate_footholds
 from robot_server.port import BodyPose, rotation_zyx
 
 
@@ -84,8 +84,8 @@ def test_candidates_inside_work_volume_and_ahead(robot: SILO6, crab_deg: float) 
 def test_travel_to_wall(robot: SILO6) -> None:
     wv = robot.work_volumes[0]
     c = np.array(wv.center_xy)
-    # From the centre, moving backwards (−x) the wall is half_x = 0.12 m away.
-    assert wv.travel_to_wall(c, np.array([-1.0, 0.0])) == pytest.approx(0.12)
+    # From the centre, moving backwards (−x) the wall is half_x = 0.18 m away.
+    assert wv.travel_to_wall(c, np.array([-1.0, 0.0])) == pytest.approx(0.18)
     # Diagonal at 45°: limited by the across-track wall, 0.06 / sin 45°.
     d = np.array([1.0, 1.0]) / np.sqrt(2)
     assert wv.travel_to_wall(c, d) == pytest.approx(0.06 * np.sqrt(2))

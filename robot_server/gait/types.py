@@ -8,14 +8,14 @@ and ``robot_server.port``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
 from robot_server.port import BodyPose
 
 
-class GaitMode(str, Enum):
+class GaitMode(StrEnum):
     """Which base gait generates the motion (SPEC §2, thesis 3.2 and 3.10)."""
 
     CRAB = "crab"
@@ -26,7 +26,7 @@ class GaitMode(str, Enum):
     """Spinning gait: turn in place (radius 0); speed is ignored."""
 
 
-class LegPhase(str, Enum):
+class LegPhase(StrEnum):
     """State of one leg (thesis 3.6.1)."""
 
     SUPPORT = "support"
@@ -41,7 +41,7 @@ class LegPhase(str, Enum):
     """Finished its phase; waiting for the other legs of its tripod (3.6.2)."""
 
 
-class StopReason(str, Enum):
+class StopReason(StrEnum):
     """Why the gait forced the body speed to zero (thesis 3.8), or NONE."""
 
     NONE = "none"

@@ -170,7 +170,7 @@ class Rig:
 
     def station_events(self) -> list[str]:
         with sqlite3.connect(self.station_db) as db:
-            return [r[0] for r in db.execute("SELECT code FROM events ORDER BY id")]
+            return [f"{c} {t}" for c, t in db.execute("SELECT code, text FROM events ORDER BY id")]
 
     def check_end(self, obs: Observer, *, expect_codes: tuple[str, ...],
                   timeout: float = 30.0) -> dict[str, object]:
@@ -183,11 +183,10 @@ class Rig:
         assert len({i for _, i in out}) == len(out)
         wait_for(lambda: self.station_alarms() == self.outbox_alarms(), timeout,
                  "the station to hold exactly the robot's alarms")
-        st = obs.state()
-        assert st is not None and st.safety.state in SAFE, st and st.safety
-        codes = obs.codes() + self.station_events()
-        for c in expect_codes:
-            assert any(code == c or code.startswith(c) for code in codes), (c, codes)
+        st = obs.wait(lambda s: s.safety.state in SAFE, 10, "the robot in a safe state")
+        said = obs.said() + self.station_events()
+        for c in expect_codes:  # a code, a code prefix, or words of an event's text
+            assert any(line.startswith(c) or c in line for line in said), (c, said)
         return {"alarms": len(self.outbox_alarms()), "final": st.safety.state}
 
 
@@ -219,6 +218,11 @@ class Observer:
     def codes(self) -> list[str]:
         with self._lock:
             return [e.code for e in self.events]
+
+    def said(self) -> list[str]:
+        """Every event as ``"code text"``."""
+        with self._lock:
+            return [f"{e.code} {e.text}" for e in self.events]
 
     def event_text(self, code: str) -> str | None:
         with self._lock:

@@ -58,12 +58,13 @@ def test_kill9_robot_mid_mission_restores_the_mission(rig, policy):
         r.robot.kill9()
         r.start_robot(ready=False)
         t_restart = time.monotonic()
-        if policy == "wait":
-            st = obs.wait(lambda s: s.tick > 0 and s.uptime < 30 and s.safety.state == "paused",
-                          90, "the restarted robot, paused with its mission")
-        else:
-            st = obs.wait(lambda s: s.tick > 0 and s.uptime < 30 and s.safety.state == "mission",
-                          90, "the restarted robot, resuming its mission")
+
+        def new_robot(s: m.RobotState) -> bool:  # telemetry of the restarted process only
+            return s.uptime < time.monotonic() - t_restart + 0.5
+
+        want = "paused" if policy == "wait" else "mission"
+        st = obs.wait(lambda s: new_robot(s) and s.safety.state == want, 90,
+                      f"the restarted robot, {want} with its mission")
         t_safe = time.monotonic()
         assert st.mission is not None and st.mission.mission_id == "m1"
         assert st.mission.segment >= before.mission.segment  # progress kept, not restarted
@@ -157,7 +158,8 @@ def test_link_drop_and_restore_through_the_hub(rig):
         obs.wait(lambda s: s.safety.state == "mission", 20, "resumed")
         t_resumed = time.monotonic()
         assert obs.call("mission.pause").ok
-        res = r.check_end(obs, expect_codes=("paused:station_link_lost",))
+        # Events of the outage were published into the void; the reconnecting station is told.
+        res = r.check_end(obs, expect_codes=("station_up", "paused (station_link_lost"))
         record("Zenoh link drop (hub kill -9) + restore",
                to_safe_s=round(paused.safety.since - (paused.uptime - (t_seen - t_cut)), 2),
                to_recover_s=round(t_synced - t_restore, 2),
