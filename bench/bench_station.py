@@ -9,7 +9,7 @@
    updates the fleet and the robot's scene nodes; latency = time the scene update was queued
    to the browser − time the sample was published (same monotonic clock), p50/p99. Baseline
    in the same run: a bare Zenoh subscriber on the same publisher (transport only).
-3. **Page load time** in headless Chromium: ``goto`` → "Connected" and the E-STOP button
+3. **Page load time** in headless Chromium: ``goto`` → the station's E-STOP button
    shown, median of ``--loads`` fresh profiles.
 
 ``python bench/bench_station.py [--cpu-s 20] [--samples 400] [--loads 3]`` prints a table and
@@ -96,8 +96,8 @@ class Browser:
         page = ctx.new_page()
         t0 = time.perf_counter()
         page.goto(url)
-        page.get_by_text("Connected").first.wait_for(timeout=120_000)
-        page.get_by_role("button", name="E-STOP", exact=True).wait_for(timeout=60_000)
+        # The station's own controls arrive over the websocket: seeing them = connected.
+        page.get_by_role("button", name="E-STOP", exact=True).wait_for(timeout=120_000)
         return ctx, time.perf_counter() - t0
 
     def close(self) -> None:
@@ -130,15 +130,26 @@ def station_cpu(browser: Browser, cpu_s: float, robot: bool, alarms: int, tmp: P
         if robot:
             procs.append(subprocess.Popen(
                 [sys.executable, "-m", "robot_server", "--sim", str(SCENARIO), "--robot-id",
-                 "bench-1", "--state-rate", "20", "--outbox", str(tmp / "outbox.sqlite"),
+                 "bench-1", "--state-rate", "20", "--period", "0.05",
+                 "--outbox", str(tmp / "outbox.sqlite"),
                  "--connect", endpoint], cwd=ROOT, stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL))
         ctx, _ = browser.load(url)
         time.sleep(8.0)  # robot up, alarms drawn, page settled
+        # Count the telemetry actually arriving (the rate the station had to render).
+        n = [0]
+        z = open_session(SessionOptions(connect=(endpoint,)))
+        sub = z.declare_subscriber(keys.ALL_ROBOTS_STATE, lambda _s: n.__setitem__(0, n[0] + 1))
+        time.sleep(1.0)
+        n[0] = 0
         c0, t0 = cpu_seconds(st.pid), time.perf_counter()
         time.sleep(cpu_s)
         c1, t1 = cpu_seconds(st.pid), time.perf_counter()
-        return {"robot_20hz": robot, "alarms": alarms, "cpu_pct": 100 * (c1 - c0) / (t1 - t0)}
+        rate = n[0] / (t1 - t0)
+        sub.undeclare()
+        z.close()
+        return {"robot_20hz": robot, "alarms": alarms, "telemetry_hz": rate,
+                "cpu_pct": 100 * (c1 - c0) / (t1 - t0)}
     finally:
         if ctx is not None:
             ctx.close()  # type: ignore[attr-defined]
@@ -251,11 +262,12 @@ def main() -> int:
     print(f"| sample → scene update p50 / p99 | {lat['scene_p50_ms']:.2f} / "
           f"{lat['scene_p99_ms']:.2f} ms | bare Zenoh subscriber {lat['raw_p50_ms']:.2f} / "
           f"{lat['raw_p99_ms']:.2f} ms |")
-    print(f"| page load (goto → Connected) median / max | {pl['median_s']:.2f} / "
+    print(f"| page load (goto → E-STOP shown) median / max | {pl['median_s']:.2f} / "
           f"{pl['max_s']:.2f} s | – |")
     base = out["cpu"][0]["cpu_pct"]
     for c in out["cpu"][1:]:
-        print(f"| station CPU, robot 20 Hz, {c['alarms']} alarms | {c['cpu_pct']:.1f} % | "
+        print(f"| station CPU, robot at {c['telemetry_hz']:.1f} Hz, {c['alarms']} alarms | "
+              f"{c['cpu_pct']:.1f} % | "
               f"idle station {base:.1f} % |")
     mach = out["machine"]
     print(f"(machine: {mach['cpus']} CPUs, 1-min load {mach['load_avg_1m']:.1f})")

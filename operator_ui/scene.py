@@ -225,16 +225,17 @@ class SceneView:
         )
 
     def draw_vertices(self, points: np.ndarray) -> None:
-        """The vertices being entered (N, 2) [m], as dots joined by a dashed-looking line."""
+        """The vertices being entered (N, 2) [m], as orange dots (joined until closed)."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
         xyz = np.column_stack([p, np.full(len(p), 0.01)]) if len(p) else np.zeros((0, 3))
         self.server.scene.add_point_cloud(
             "/field/draft_pts", xyz, colors=(255, 120, 0), point_size=0.08,
             point_shape="circle",
         )
-        self.server.scene.add_line_segments(
-            "/field/draft", polyline_segments(p, 0.01), (255, 120, 0), thickness=0.015
-        )
+        # The joining line only while the polygon is not closed yet (then the outline shows).
+        line = polyline_segments(p, 0.01) if len(p) < 3 else np.zeros((0, 2, 3))
+        self.server.scene.add_line_segments("/field/draft", line, (255, 120, 0),
+                                            thickness=0.015)
 
     def draw_path(self, sweep: Sequence[np.ndarray], transit: Sequence[np.ndarray]) -> None:
         """The planned path: sweeping segments solid blue and thick, transits thin orange."""
@@ -289,9 +290,10 @@ class SceneView:
         rgba[m] = (60, 160, 255, 90)
         rows, cols = m.shape
         w, h = cols * g.cell, rows * g.cell
-        # The image's first row is its top: flip so row 0 (south) is drawn at the bottom.
+        # Unrotated, viser lays the image in the xy plane with row 0 at the low-y edge, the
+        # same order as the grid's rows (south first): no flip.
         self.server.scene.add_image(
-            "/swept", rgba[::-1], render_width=w, render_height=h,
+            "/swept", rgba, render_width=w, render_height=h,
             position=(g.origin[0] + w / 2, g.origin[1] + h / 2, 0.001), format="png",
             cast_shadow=False, receive_shadow=False,
         )

@@ -19,7 +19,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m protocol.hub", description=__doc__)
     add_session_arguments(parser)
     ns = parser.parse_args(argv)
-    if ns.listen is None:
+    if ns.listen is None and ns.config_file is None:
         ns.listen = ["tcp/127.0.0.1:7447"]
     if ns.mode == "peer":
         ns.mode = "router"
@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     with open_session(options_from_args(ns)):
-        print(f"hub listening on {', '.join(ns.listen)}", flush=True)
+        print(f"hub listening on {', '.join(ns.listen or ['(config file)'])}", flush=True)
         stop.wait()
     return 0
 

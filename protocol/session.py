@@ -1,10 +1,11 @@
 """Zenoh session configuration for DYLEMA, after zenoh-python's ``examples/common``.
 
-Order of precedence: a config file (``--config``), then the flags (``--mode``, ``--connect``,
-``--listen``, TLS and user/password options), then ``--cfg key:value`` overrides (value in
-JSON5). Safe defaults (brief, ENVIRONMENT.md): peer mode, listen on ``tcp/127.0.0.1:<port>``
-only, multicast scouting **off**, gossip scouting on (so that peers that meet through a hub
-hear each other).
+Order of precedence: a config file (``--config``), then the flags given (``--mode``,
+``--connect``, ``--listen``, TLS and user/password options; with a config file, mode, gossip,
+listen and connect left at their defaults keep the file's values), then ``--cfg key:value``
+overrides (value in JSON5). Safe defaults (brief, ENVIRONMENT.md): peer mode, listen on
+``tcp/127.0.0.1:<port>`` only, multicast scouting **off**, gossip scouting on (so that peers
+that meet through a hub hear each other).
 
 Several robots and stations on one machine: give every listener its own port, or port 0
 (the OS picks one) for processes that only connect. The two patterns that work here:
@@ -91,17 +92,23 @@ def build_config(opts: SessionOptions) -> zenoh.Config:
     def put(key: str, value: object) -> None:
         conf.insert_json5(key, json.dumps(value))
 
-    put("mode", opts.mode)
+    # With a config file, the file wins over options left at their defaults (mode, gossip,
+    # listen, connect); multicast scouting is always written: zenoh's own default is on.
+    from_file = opts.config_file is not None
+    if not from_file or opts.mode != "peer":
+        put("mode", opts.mode)
     put("scouting/multicast/enabled", opts.multicast_scouting)
-    put("scouting/gossip/enabled", opts.gossip_scouting)
+    if not from_file or not opts.gossip_scouting:
+        put("scouting/gossip/enabled", opts.gossip_scouting)
     listen = opts.listen
-    if listen is None:
+    if listen is None and not from_file:
         # A process that connects somewhere still listens (port 0) so that gossip can link
         # peers directly; a lone process listens on the loopback only.
         listen = () if opts.mode == "client" else (DEFAULT_LISTEN,)
-    if opts.mode != "client":
+    if opts.mode != "client" and listen is not None:
         put("listen/endpoints", list(listen))
-    put("connect/endpoints", list(opts.connect))
+    if not from_file or opts.connect:
+        put("connect/endpoints", list(opts.connect))
     if opts.timestamping:
         put("timestamping/enabled", True)
     tls = "transport/link/tls/"

@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         hooks = () if ns.drill_alarms_every is None else (
             drill_alarm_hook(ns.drill_alarms_every),)
         port, controller, datum, localization = build_simulated_robot(
-            Path(ns.sim), start=None if truth is None else tuple(truth))
+            Path(ns.sim), start=None if truth is None else tuple(truth), robot_id=ns.robot_id)
         outbox = AlarmOutbox(outbox_path, ns.robot_id)
     except (ValueError, OSError, sqlite3.Error) as e:
         print(f"robot_server: {e}", file=sys.stderr)

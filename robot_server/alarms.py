@@ -143,10 +143,12 @@ class _Cluster:
     t_last: float = 0.0
     edge: list[bool] = field(default_factory=list)
     zones_at: list[tuple[float, float]] = field(default_factory=list)
+    zones: list[ForbiddenZone] = field(default_factory=list)
+    withdrawn: list[ForbiddenZone] = field(default_factory=list)
     fresh: bool = False
 
     def absorb(self, other: _Cluster) -> None:
-        for name in ("t", "xy", "s", "cov", "fix", "edge", "zones_at"):
+        for name in ("t", "xy", "s", "cov", "fix", "edge", "zones_at", "zones"):
             getattr(self, name).extend(getattr(other, name))
         self.hits += other.hits
         self.t_last = max(self.t_last, other.t_last)
@@ -156,10 +158,12 @@ class _Cluster:
 @dataclass(frozen=True)
 class MergeResult:
     """What one ``AlarmMerger.feed`` produced: new ``alarms`` (closed clusters) and new
-    ``zones`` (provisional and final) to add to the terrain map at once."""
+    ``zones`` (provisional and final) to add to the terrain map at once; ``withdrawn``
+    provisional zones the final zones replace (remove them after adding ``zones``)."""
 
     alarms: tuple[AlarmRecord, ...] = ()
     zones: tuple[ForbiddenZone, ...] = ()
+    withdrawn: tuple[ForbiddenZone, ...] = ()
 
 
 def sigma_radius(cov_xy: np.ndarray) -> float:
@@ -231,8 +235,22 @@ def dipole_fit(xy: np.ndarray, s: np.ndarray, noise: float = 0.15,
 def locate_peaks(
     xy: np.ndarray, s: np.ndarray, params: AlarmParams
 ) -> list[tuple[int, np.ndarray, bool]]:
-    """Objects in a closed cluster: (index of the peak sample, estimated position (2,),
-    whether the dipole fit located it), strongest first.
+    """Objects in a closed cluster (``peel_peaks`` without the residual)."""
+    return peel_peaks(xy, s, params)[0]
+
+
+def unexplained(s: np.ndarray, resid: np.ndarray, params: AlarmParams) -> np.ndarray:
+    """(n,) bool: samples whose residual (after ``peel_peaks``) could still be an object of
+    its own: ≥ τ and ≥ ``residual_fraction`` × the signal the located objects explain."""
+    return (resid >= params.threshold) & (resid >= params.residual_fraction * (s - resid))
+
+
+def peel_peaks(
+    xy: np.ndarray, s: np.ndarray, params: AlarmParams
+) -> tuple[list[tuple[int, np.ndarray, bool]], np.ndarray]:
+    """Objects in a closed cluster and the residual signal (n,) they leave. Objects:
+    (index of the peak sample, estimated position (2,), whether the dipole fit located it),
+    strongest first.
 
     Signals of neighbouring objects add, so objects are taken out one at a time (as CLEAN
     does in radio astronomy): the strongest local maximum ≥ τ of the residual signal is
@@ -266,9 +284,7 @@ def locate_peaks(
         stronger = near & (resid[None, :] > resid[:, None])
         # A new object must stand out of what was already explained: residuals of a strong
         # object's imperfect fit (height servo noise) are a fraction of its signal there.
-        explained = s - resid
-        cand = ((resid >= params.threshold) & (resid >= params.residual_fraction * explained)
-                & ~np.any(stronger, axis=1))
+        cand = unexplained(s, resid, params) & ~np.any(stronger, axis=1)
         for _, pos, _, _ in objs:
             cand &= np.hypot(xy[:, 0] - pos[0], xy[:, 1] - pos[1]) >= params.separation_m
         if not np.any(cand):
@@ -290,7 +306,10 @@ def locate_peaks(
                 pos, f, sel = fit_at(i, r)
             refined.append((i, pos, f, sel))
         objs = refined
-    return [(i, pos, f is not None) for i, pos, f, _ in objs]
+        resid = s.astype(float).copy()
+        for _, _, f, sel in objs:
+            resid = resid - f.signal(xy) if f is not None else np.where(sel, 0.0, resid)
+    return [(i, pos, f is not None) for i, pos, f, _ in objs], resid
 
 
 class AlarmMerger:
@@ -332,6 +351,7 @@ class AlarmMerger:
         fix_quality: int = 0,
         hdop: float | None = None,
         at_edge: np.ndarray | None = None,
+        now: float | None = None,
     ) -> MergeResult:
         """Process one tick's samples: ``t`` (K,) [s], ``head_xy`` (K, 2) [m, world frame,
         estimated], ``signal`` (K,), ``head_cov`` (2, 2) [m²] head position covariance this
@@ -341,7 +361,8 @@ class AlarmMerger:
         there, so its position is biased inward, and the object lies beyond this pass's
         extent — coverage lanes must overlap so that the neighbouring lane's passes reach
         over it (lane spacing ≤ 2 × (``SweepParams.half_width_m`` − ``edge_m``) − 0.1 m). Its
-        forbidden zones stay."""
+        forbidden zones stay. ``now`` [s] the tick's time for closing clusters (default: the
+        last sample's; give it when a tick has no samples, e.g. the arm idles)."""
         p = self.params
         t = np.asarray(t, dtype=float).reshape(-1)
         xy = np.asarray(head_xy, dtype=float).reshape(-1, 2)
@@ -377,10 +398,41 @@ class AlarmMerger:
             if c.fresh and c.hits >= p.min_hits:
                 zones.extend(self._provisional_zones(c, cov))
             c.fresh = False
-        now = float(t[-1]) if len(t) else -np.inf
-        alarms = self._close([c for c in self._open if now - c.t_last > p.close_after_s])
+        if now is None:
+            now = float(t[-1]) if len(t) else -np.inf
+        closing = [c for c in self._open if now - c.t_last > p.close_after_s]
+        alarms = self._close(closing)
         zones.extend(self._final_zone(a) for a in alarms)
-        return MergeResult(tuple(alarms), tuple(zones))
+        return MergeResult(tuple(alarms), tuple(zones), self._withdrawn(closing))
+
+    def _withdrawn(self, closed: list[_Cluster]) -> tuple[ForbiddenZone, ...]:
+        """Provisional zones of closed clusters that the final zones replace (set by
+        ``_close``): see ``_explained_zones``."""
+        return tuple(z for c in closed for z in c.withdrawn)
+
+    def _explained_zones(self, c: _Cluster, xy: np.ndarray, s: np.ndarray,
+                         resid: np.ndarray, located: list[np.ndarray],
+                         kept_at: list[np.ndarray]) -> list[ForbiddenZone]:
+        """The provisional zones of a closing cluster its located objects explain, by the
+        peeling's own test for "another object here": the sample a zone stands on is no
+        longer ``unexplained`` once the objects are subtracted, or it lies within
+        ``separation_m`` of a located object (alarmed or a repeat of an earlier alarm); and
+        no peak dropped at a pass end (reported by no alarm) lies within ``separation_m``.
+        Those zones go, the final zones of the alarms take over; the others stay."""
+        p = self.params
+        if not c.zones:
+            return []
+        free = unexplained(s, resid, p)
+        out = []
+        for z in c.zones:
+            j = int(np.argmin(np.hypot(xy[:, 0] - z.x, xy[:, 1] - z.y)))
+            near_located = any(np.hypot(q[0] - z.x, q[1] - z.y) < p.separation_m
+                               for q in located)
+            if (free[j] and not near_located) or any(
+                    np.hypot(q[0] - z.x, q[1] - z.y) < p.separation_m for q in kept_at):
+                continue
+            out.append(z)
+        return out
 
     def _provisional_zones(self, c: _Cluster, cov: np.ndarray) -> list[ForbiddenZone]:
         """A zone at every local signal maximum of the cluster not yet holding one (within
@@ -401,12 +453,15 @@ class AlarmMerger:
                 continue
             c.zones_at.append((float(x), float(y)))
             out.append(ForbiddenZone(float(x), float(y), rad, rad + p.safety_margin_m))
+            c.zones.append(out[-1])
         return out
 
     def flush(self) -> MergeResult:
         """Close every open cluster (end of mission, or the robot stops scanning)."""
-        alarms = self._close(list(self._open))
-        return MergeResult(tuple(alarms), tuple(self._final_zone(a) for a in alarms))
+        closing = list(self._open)
+        alarms = self._close(closing)
+        return MergeResult(tuple(alarms), tuple(self._final_zone(a) for a in alarms),
+                           self._withdrawn(closing))
 
     def _final_zone(self, a: AlarmRecord) -> ForbiddenZone:
         return ForbiddenZone(a.x, a.y, a.radius_m, a.radius_m + self.params.safety_margin_m,
@@ -422,7 +477,11 @@ class AlarmMerger:
             xy = np.asarray(c.xy)
             s = np.asarray(c.s)
             edge = np.asarray(c.edge)
-            for i, pos, _fitted in locate_peaks(xy, s, p):
+            peaks, resid = peel_peaks(xy, s, p)
+            kept_at = [pos for i, pos, _ in peaks if edge[i]]
+            located = [pos for i, pos, _ in peaks if not edge[i]]
+            c.withdrawn = self._explained_zones(c, xy, s, resid, located, kept_at)
+            for i, pos, _fitted in peaks:
                 if edge[i]:
                     self.edge_dropped += 1
                     continue

@@ -74,6 +74,8 @@ class Controller:
     - ``terrain_height``: the robot's terrain map as a height function xy (..., 2) → (...)
       [m], used to estimate the body height the localizers do not track; None = the
       body height is taken from ``robot.standing_height`` above z = 0.
+    - ``detection``: the robot's detection step (``robot_server.detection.DetectionPipeline``)
+      the caller runs before ``act`` to gate the command (issue 8); None = no scanning arm.
     """
 
     def __init__(
@@ -82,11 +84,13 @@ class Controller:
         gait: Gait,
         localizer: Localizer | None = None,
         terrain_height: Any = None,
+        detection: Any = None,
     ) -> None:
         self.robot = robot
         self.gait = gait
         self.localizer = localizer
         self.terrain_height = terrain_height
+        self.detection = detection
 
     def estimate(self, frame: SensorFrame) -> PoseEstimate:
         """The pose estimate for this frame: the localizer's update, or the truth."""

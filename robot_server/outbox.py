@@ -35,9 +35,21 @@ class AlarmOutbox:
         self.robot_id = robot_id
         self._lock = threading.Lock()
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=FULL")
-        self._db.executescript(_SCHEMA)
+        try:
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=FULL")
+            self._db.executescript(_SCHEMA)
+            # SQLite opens a read-only file without complaint (and with a WAL left behind even
+            # takes the write lock): write once, now, and roll back — a robot must not start a
+            # mission with an outbox it cannot write.
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                self._db.execute("INSERT OR REPLACE INTO meta VALUES ('write_check', '1')")
+            finally:
+                self._db.execute("ROLLBACK")
+        except sqlite3.Error as e:
+            self._db.close()
+            raise ValueError(f"alarm outbox {self.path!r} is not writable: {e}") from None
         row = self._db.execute("SELECT value FROM meta WHERE key='robot_id'").fetchone()
         if row is None:
             self._db.execute("INSERT INTO meta VALUES ('robot_id', ?)", (robot_id,))

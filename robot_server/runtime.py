@@ -145,6 +145,7 @@ class RobotServer:
         self._save_failed = False
         self._held_alarms: list[dict[str, Any]] = []
         self._held_retry_t = -math.inf
+        self._detected: list[Any] = []  # alarms of this tick's detection step, to record
 
     # ------------------------------------------------------------------ clock
     def uptime(self) -> float:
@@ -158,8 +159,10 @@ class RobotServer:
         s = self._session = open_session(opts)
         self._pub_state = s.declare_publisher(
             keys.state(self.rid), congestion_control=zenoh.CongestionControl.DROP)
+        # Never BLOCK: these puts run on the control-loop thread, and on a dead radio link a
+        # blocking put stalls the loop (and so the link-loss pause) until the link returns.
         self._pub_event = s.declare_publisher(
-            keys.event(self.rid), congestion_control=zenoh.CongestionControl.BLOCK)
+            keys.event(self.rid), congestion_control=zenoh.CongestionControl.DROP)
         self._decls += [
             s.declare_queryable(keys.rpc_all(self.rid), self._on_query),
             s.declare_subscriber(keys.teleop(self.rid), self._on_teleop),
@@ -168,6 +171,7 @@ class RobotServer:
         ]
         self._token = s.liveliness().declare_token(keys.alive(self.rid))
         self.event("info", "online", f"robot {self.rid} online")
+
 
     def close(self) -> None:
         """Undeclare and close the session, the port and the outbox."""
@@ -268,10 +272,11 @@ class RobotServer:
 
     def _publish_alarm(self, alarm: m.Alarm) -> None:
         if self._session is not None:
-            # Block rather than drop under congestion: an alarm is worth the wait (and the
-            # outbox replays it anyway).
+            # Drop rather than block under congestion: this runs on the control loop, and the
+            # outbox replays a dropped alarm (the station asks for it on reconnect or on the
+            # gap the next alarm reveals).
             self._session.put(keys.alarm(self.rid, alarm.id), codec.encode(alarm),
-                              congestion_control=zenoh.CongestionControl.BLOCK,
+                              congestion_control=zenoh.CongestionControl.DROP,
                               priority=zenoh.Priority.INTERACTIVE_HIGH)
         return alarm
 
@@ -551,14 +556,23 @@ class RobotServer:
                 self._command = ZERO
             else:
                 cmd = self._decide(estimate, dt)
+                scan = self._scan(frame, estimate, cmd, dt)
+                if scan is not None:
+                    cmd = scan.command  # gated: the sweep must stay ahead of the feet
                 result = self.controller.act(frame, estimate, cmd, dt)
                 self._result = result
                 self._command = cmd
                 self._last_q = np.array(result.joint_targets, float)
                 self.port.command(self._last_q)
+                if scan is not None:
+                    self.port.command_arm(scan.arm_t, scan.arm_head_body)
                 for text in result.gait.events:
                     self._pending_events.append(("info", "gait", text))
             self.port.step(dt)
+        detected, self._detected = self._detected, []
+        for a in detected:  # the outbox first, then the publication (record_alarm)
+            self.record_alarm(t=a.t, x=a.x, y=a.y, sigma_m=a.sigma_m, signal=a.signal,
+                              fix_quality=a.fix_quality, hdop=a.hdop)
         for hook in self.tick_hooks:
             hook(self, frame, estimate)
         self._retry_held_alarms()
@@ -571,6 +585,19 @@ class RobotServer:
         k = max(1, round(1.0 / (self.state_rate_hz * dt)))
         if tick % k == 0:
             self.publish_state()
+
+    def _scan(self, frame: SensorFrame, estimate: Any, cmd: GaitCommand, dt: float) -> Any:
+        """The detection step (``robot_server.detection``) when the controller has one: its
+        alarms are recorded after the tick, a change of the sweep-lead gate is an event."""
+        det = getattr(self.controller, "detection", None)
+        if det is None:
+            return None
+        scan = det.step(frame, estimate, cmd, dt, self._fix_quality, self._hdop)
+        self._detected.extend(scan.alarms)
+        if scan.event:
+            level = "warning" if scan.event.startswith("stopped") else "info"
+            self._pending_events.append((level, "sweep_lead", scan.event))
+        return scan
 
     def _fault(self, e: Exception) -> None:
         """A tick raised: hold the joints (latched like an e-stop) and tell the stations."""
@@ -719,52 +746,30 @@ def _cov_of(estimate: PoseEstimate | None) -> tuple[float, ...]:
 
 
 def build_simulated_robot(scenario_path: str | Path, *,
-                          start: tuple[float, float, float] | None = None
+                          start: tuple[float, float, float] | None = None,
+                          robot_id: str = "silo6", next_seq: int = 1
                           ) -> tuple[HardwarePort, Any, m.Datum, str]:
     """The simulated robot of a scenario file: ``(port, controller, datum, localization)``.
 
-    Builds what the headless runner builds (``sim.run.run_scenario``): the world, the backend
-    (kinematic or MuJoCo) with its sensor suite, the robot's terrain map, the free gait and
-    the localizer the scenario names. The scenario's ``mission`` is ignored: missions come over
-    Zenoh. ``start`` (x [m], y [m], yaw [rad]) replaces the scenario's start pose: a
-    restarted robot server puts the simulated robot back where it stood (a real robot does
-    not move when its computer restarts). Raises ``ValueError``
-    (``sim.scenario.ScenarioError``) naming a bad key.
+    Built by the headless runner's builder (``sim.run.build_simulation``): the world, the
+    backend with its sensor suite, the robot's terrain map, the free gait, the localizer and,
+    when the scenario has buried objects or a detector, the detector behind the port and the
+    ``controller.detection`` pipeline (``robot_id``, alarm ``next_seq``). The scenario's
+    ``mission`` is ignored: missions come over Zenoh. ``start`` (x [m], y [m], yaw [rad])
+    replaces the scenario's start pose: a restarted robot server puts the simulated robot back
+    where it stood (a real robot does not move when its computer restarts). Raises
+    ``ValueError`` (``sim.scenario.ScenarioError``) naming a bad key.
     """
-    from robot_server.controller import Controller
-    from robot_server.gait.free_gait import FreeGait
-    from robot_server.localization import LocalizationConfig, make_localizer
-    from robot_server.model import SILO6
-    from sim.run import build_backend
+    from sim.run import build_simulation
     from sim.scenario import load_scenario
-    from sim.world import terrain_map_from
 
     sc = load_scenario(scenario_path)
     if start is not None:
         sc = replace(sc, start=replace(sc.start, x=float(start[0]), y=float(start[1]),
                                        yaw_deg=math.degrees(float(start[2]))))
-    robot = SILO6()
-    world = sc.world()
-    sensors = None
-    if sc.localization != "truth" or sc.sensors:
-        from sim.sensors import SensorsConfig, SensorSuite
-
-        cfg = SensorsConfig.from_dict({k: v for k, v in sc.sensors.items() if k != "detector"})
-        sensors = SensorSuite(cfg, sc.datum, sc.seed + 1)
-    port = build_backend(sc, world, robot, sensors)
-    tmap = terrain_map_from(world, sc.terrain_map.uncertainty_m, sc.terrain_map.height_error_m,
-                            seed=sc.seed + 2)
-    first = port.read()
-    gait = FreeGait(robot, sc.gait, tmap,
-                    initial_feet_body=robot.forward_kinematics(first.joint_angles))
-    localizer = None
-    if sc.localization != "truth":
-        lcfg = LocalizationConfig.from_dict(sc.localization_config).with_start(
-            sc.start.x, sc.start.y, math.radians(sc.start.yaw_deg))
-        localizer = make_localizer(sc.localization, robot, lcfg, sc.datum)
-    controller = Controller(robot, gait, localizer, terrain_height=tmap.height)
+    sim = build_simulation(sc, robot_id=robot_id, next_seq=next_seq)
     datum = m.Datum(epsg=sc.datum.epsg, easting=sc.datum.easting, northing=sc.datum.northing)
-    return port, controller, datum, sc.localization
+    return sim.port, sim.controller, datum, sc.localization
 
 
 def drill_alarm_hook(every_s: float) -> Callable[[RobotServer, SensorFrame, Any], None]:

@@ -140,8 +140,10 @@ class SweepParams:
     - ``head_speed_mps`` speed of the head along a pass; ``sample_rate_hz`` detector samples.
     - ``head_height_m`` working height of the head above the ground; ``standing_height_m``
       hip plane above the ground (SILO6 H_m, eq. 3.18).
-    - ``min_lead_m`` swept ground wanted ahead of the farthest front touchdown (covers the
-      terrain map's conservative rasterization, half a cell diagonal).
+    - ``min_lead_m`` swept ground wanted ahead of the farthest front touchdown: the terrain
+      map's conservative rasterization (half a 0.01 m cell diagonal, 0.007), the scallops
+      between the per-tick capsules of a pass (0.075 − √(0.075² − 0.025²) = 0.004) and one
+      tick of walking (0.005): 0.016, rounded up to 0.02 m.
     - ``edge_m`` samples this close to a pass end are flagged (alarms peaking there are left
       to the neighbouring lane).
     """
@@ -150,12 +152,12 @@ class SweepParams:
     overlap: float = 0.2
     half_width_m: float = 0.58
     line_x_min_m: float = 0.60
-    line_x_max_m: float = 0.74
+    line_x_max_m: float = 0.78
     head_speed_mps: float = 0.5
     sample_rate_hz: float = 50.0
     head_height_m: float = 0.05
     standing_height_m: float = 0.30
-    min_lead_m: float = 0.01
+    min_lead_m: float = 0.02
     edge_m: float = 0.03
 
     @property
@@ -226,7 +228,8 @@ class SweepTick:
     ``head_world`` (K, 2) [m] the same points in the world frame through the *estimated* pose
     (what alarms and the swept map are built from); ``q`` (K, 5) [rad] arm joint targets;
     ``pass_id`` (K,) index of the raster pass each sample belongs to; ``at_edge`` (K,) bool
-    samples within ``SweepParams.edge_m`` of a pass end.
+    samples within ``SweepParams.edge_m`` of a pass end. K = 0 while the arm idles (see
+    ``ArmSweep``); ``t_tick`` [s] the tick's start time (None: ``t[0]``).
     """
 
     t: np.ndarray
@@ -235,6 +238,7 @@ class SweepTick:
     q: np.ndarray
     pass_id: np.ndarray
     at_edge: np.ndarray
+    t_tick: float | None = None
 
 
 class ArmSweep:
@@ -243,7 +247,11 @@ class ArmSweep:
     State: the current pass line (world point at its centre, world unit vector along it) and
     the head's signed distance along it. The line is fixed in the world during a pass; a new
     line is laid ``pass_spacing_m`` ahead of the previous one, clamped into the reachable
-    band ``[line_x_min_m, line_x_max_m]`` of the body frame.
+    band ``[line_x_min_m, line_x_max_m]`` of the body frame. When the next line would lie
+    less than a quarter pass spacing ahead of the last one (the band's front is reached and
+    the body stands) at the same heading (within 2°), the arm idles at the end of its pass
+    instead of sweeping the same ground again: a standing robot's clusters then close (the
+    merger's ``close_after_s``) and become alarms, and no zone is issued twice.
     """
 
     def __init__(self, params: SweepParams | None = None, arm: ArmGeometry | None = None):
@@ -259,6 +267,8 @@ class ArmSweep:
         self._half = self.params.half_width_m
         self._t_last: float | None = None
         self._pass = -1
+        self.idle = False
+        """True while the arm waits at the end of a completed pass (nothing new to sweep)."""
 
     def _line_x_body(self, pose: BodyPose, centre: np.ndarray | None = None) -> float:
         centre = self._centre if centre is None else centre
@@ -285,14 +295,27 @@ class ArmSweep:
         self._pass += 1
         self._s = -self._dir * self._half
 
+    def _repeats_last_line(self, pose: BodyPose) -> bool:
+        """Whether a new pass now would sweep (nearly) the same line as the last one."""
+        if self._centre is None:
+            return False
+        p = self.params
+        x_prev = self._line_x_body(pose)
+        advance = min(x_prev + p.pass_spacing_m, p.line_x_max_m) - x_prev
+        along = np.array([-np.sin(pose.yaw), np.cos(pose.yaw)])
+        turned = abs(float(self._along[0] * along[1] - self._along[1] * along[0]))
+        return (x_prev >= p.line_x_min_m and advance < 0.25 * p.pass_spacing_m
+                and turned < np.sin(np.radians(2.0)))
+
     def lead_m(self, pose: BodyPose, robot: SILO6) -> float:
         """Swept lead [m]: how far the front edge of the last *completed* pass lies ahead of
         the farthest forward touchdown (body x of that line + footprint radius − the front of
         the work volumes grown by the foot radius). Negative: the feet could outrun the sweep.
         Before the first pass is complete: −inf (the robot waits for it)."""
-        if self._prev_centre is None:
+        done = self._centre if self.idle else self._prev_centre
+        if done is None:
             return -np.inf
-        return self._line_x_body(pose, self._prev_centre) + self.params.footprint_radius_m \
+        return self._line_x_body(pose, done) + self.params.footprint_radius_m \
             - footprint_extent(robot)[0]
 
     def step(self, t: float, dt: float, pose: BodyPose) -> SweepTick:
@@ -309,21 +332,27 @@ class ArmSweep:
         world = np.empty((n, 2))
         pid = np.empty(n, dtype=int)
         edge = np.empty(n, dtype=bool)
+        keep = np.ones(n, dtype=bool)
         ds = p.head_speed_mps * dt / n
         for i in range(n):
             x_line = self._line_x_body(pose)
             if abs(self._s) > self._half + 1e-9 or x_line < p.line_x_min_m - 1e-9:
+                self.idle = self._repeats_last_line(pose)
+                if self.idle:
+                    keep[i] = False
+                    continue
                 self._new_pass(pose)
             world[i] = self._centre + self._s * self._along
             pid[i] = self._pass
             edge[i] = abs(self._s) >= self._half - p.edge_m
             self._s += self._dir * ds
         self._t_last = t
+        world, pid, edge, ts = world[keep], pid[keep], edge[keep], ts[keep]
         d = world - np.array([pose.x, pose.y])
         body = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1],
-                                np.full(n, p.head_z_body)])
+                                np.full(len(world), p.head_z_body)])
         q, _ = self.arm.inverse_kinematics(body, pose.roll, pose.pitch)
-        return SweepTick(ts, body, world, q, pid, edge)
+        return SweepTick(ts, body, world, q.reshape(-1, 5), pid, edge, t)
 
 
 def head_world_covariance(
@@ -415,6 +444,9 @@ class SweptGround(Protocol):
     def mark_swept_polygon(self, coords: np.ndarray) -> None:
         ...
 
+    def remove_forbidden(self, x: float, y: float, radius: float | None = None) -> int:
+        ...
+
 
 class ScanningUnit:
     """The robot side of detection, once per control tick, in two halves around the sensor:
@@ -457,17 +489,20 @@ class ScanningUnit:
 
         ``signals`` (K,) detector readings at ``tick``'s samples; ``pose_cov`` (3, 3) EKF
         covariance of (x, y, yaw) [m², rad²]."""
-        mid = tick.head_body[len(tick.head_body) // 2, :2]
+        mid = tick.head_body[len(tick.head_body) // 2, :2] if len(tick.t) else np.zeros(2)
         cov = head_world_covariance(pose_cov, self._pose.yaw, mid,
                                     self.merger.params.arm_sigma_m)
         result = self.merger.feed(tick.t, tick.head_world, signals, cov, fix_quality, hdop,
-                                  tick.at_edge)
+                                  tick.at_edge, now=tick.t_tick)
         polys = self.swept_polygons(tick)
         if self.terrain is not None:
             # Zones first: a foothold search between the two calls must not see the new
             # swept ground without the object found in it.
             for z in result.zones:
                 self.terrain.add_forbidden(z.x, z.y, z.radius_m, z.safety_radius_m)
+            # The final zones are in: the provisional ones they replace can go.
+            for z in result.withdrawn:
+                self.terrain.remove_forbidden(z.x, z.y, z.radius_m)
             for poly in polys:
                 self.terrain.mark_swept_polygon(poly)
         return result
@@ -478,6 +513,8 @@ class ScanningUnit:
         footprint radius. Pass changes are not swept (the head jumps between lines)."""
         r = self.arm_sweep.params.footprint_radius_m
         out: list[np.ndarray] = []
+        if not len(tick.t):
+            return out
         for pid in np.unique(tick.pass_id):
             pts = tick.head_world[tick.pass_id == pid]
             if self._last is not None and self._last[0] == pid:

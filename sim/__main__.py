@@ -35,6 +35,11 @@ def _run(scenario: Path, out: Path, backend: str | None, plots: bool, quiet: boo
             f"{summary['footholds']} footholds, {summary['forbidden_footholds']} forbidden, "
             f"min ME {_fmt(summary['min_stability_margin_m'])} m → {out}"
         )
+        if "alarms" in summary:
+            print(f"detection: {summary['alarms']} alarms, mines found "
+                  f"{summary['mines_found']}/{summary['mines_total']}, "
+                  f"{summary['false_alarms']} false, {summary['touchdowns_outside_swept']} "
+                  f"touchdowns outside swept ground, {summary['mine_touchdowns']} on a mine")
         if summary["not_yet_used"]:
             print(f"not yet used: {', '.join(summary['not_yet_used'])}")
     return 0

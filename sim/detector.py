@@ -194,6 +194,9 @@ class DetectorHead:
             return
         t, hb = self._cmd
         self._cmd = None
+        if not len(t):  # the arm idles this period
+            self._out = DetectorSamples(t, hb, np.zeros(0), np.zeros(0))
+            return
         sig, h = self.detector.sense(pose.to_world(hb)[:, :2])
         self._out = DetectorSamples(t, hb, sig, h)
 

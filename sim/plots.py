@@ -5,12 +5,15 @@
 - ``margins``: stability margin ME, longitudinal margin MEL and kinematic margin C over time,
   with the ME_min floor (3.1);
 - ``footholds_map``: touchdowns over the forbidden-zone map (zones filled, safety discs
-  outlined, thesis 3.12), the body track, the field, obstacles and the planned path.
+  outlined, thesis 3.12), the body track, the field, obstacles and the planned path;
+- ``alarms_map``: the detector's alarms over the true mines and clutter, the touchdowns and
+  the ground the robot marked swept (issue 8).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -100,6 +103,49 @@ def footholds_map(world: World, footholds: np.ndarray, track: np.ndarray, path: 
     ax.set_ylabel("y north [m]")
     ax.set_title("Footholds and forbidden zones (filled: zone, ring: safety disc)")
     ax.legend(loc="best", fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def alarms_map(world: World, alarms: np.ndarray, feet: np.ndarray, terrain: Any,
+               track: np.ndarray, path: Path) -> Path:
+    """Alarms ``alarms`` (n, 2) [m] (crosses), true mines (red discs at their radius) and
+    clutter (grey dots), touchdowns ``feet`` (m, 2) [m], the body track (k, 2) and the swept
+    ground (``terrain.swept``, shaded) over the field."""
+    fig, ax = plt.subplots(figsize=(8, 6))
+    pts = [a for a in (alarms, feet, track, world.minefield.positions) if len(a)]
+    if world.field is not None:
+        pts.append(np.asarray(world.field.exterior.coords))
+    allp = np.vstack(pts) if pts else np.zeros((1, 2))
+    lo, hi = allp.min(axis=0) - 0.8, allp.max(axis=0) + 0.8
+    res = 0.02
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], res), np.arange(lo[1], hi[1], res))
+    sw = terrain.swept(np.stack([gx, gy], axis=-1))
+    ax.contourf(gx, gy, sw.astype(float), levels=[0.5, 1.5], colors=["tab:green"], alpha=0.18)
+    if world.field is not None:
+        ax.add_patch(MplPolygon(np.asarray(world.field.exterior.coords), fill=False,
+                                ec="0.3", lw=1, ls=":"))
+    if len(track):
+        ax.plot(track[:, 0], track[:, 1], "k-", lw=0.8, alpha=0.6, label="body track")
+    if len(feet):
+        ax.plot(feet[:, 0], feet[:, 1], ".", ms=2, color="tab:blue", label="touchdowns")
+    mf = world.minefield
+    for (x, y), r in zip(mf.positions[mf.is_mine], mf.radii[mf.is_mine], strict=True):
+        ax.add_patch(Circle((x, y), r, fc="r", ec="darkred", alpha=0.5))
+    if (~mf.is_mine).any():
+        c = mf.positions[~mf.is_mine]
+        ax.plot(c[:, 0], c[:, 1], "s", ms=3, color="0.4", label="clutter")
+    if len(alarms):
+        ax.plot(alarms[:, 0], alarms[:, 1], "x", ms=7, mew=1.5, color="k", label="alarms")
+    ax.plot([], [], "o", color="r", alpha=0.5, label="mines")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east [m]")
+    ax.set_ylabel("y north [m]")
+    ax.set_title("Alarms, mines, footholds (shaded: swept ground)")
+    ax.legend(loc="best", fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -15,6 +15,7 @@ SIGKILL after 5 s) and the station.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import socket
@@ -29,6 +30,17 @@ from operator_ui.app import Station, StationParams
 from protocol.session import SessionOptions
 
 DEFAULT_SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "station_demo.json")
+
+
+ROBOT_SPACING_M = 1.5
+"""Robots after the first start this much further north [m] each (not on top of each other)."""
+
+
+def offset_start(scenario: dict, dy: float) -> dict:
+    """A copy of ``scenario`` whose start pose is ``dy`` [m] further north."""
+    start = dict(scenario.get("start", {"x": 0.0, "y": 0.0, "yaw_deg": 0.0}))
+    start["y"] = float(start.get("y", 0.0)) + dy
+    return {**scenario, "start": start}
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -76,12 +88,18 @@ class System:
         )
         self.robots: list[subprocess.Popen] = []
         for i in range(params.robots):
-            self.robots.append(self._start_robot(f"silo6-{i + 1}"))
+            self.robots.append(self._start_robot(f"silo6-{i + 1}", i))
 
-    def _start_robot(self, rid: str) -> subprocess.Popen:
-        outbox = Path(self.params.db_path).resolve().parent / f"outbox-{rid}.sqlite"
+    def _start_robot(self, rid: str, index: int = 0) -> subprocess.Popen:
+        state_dir = Path(self.params.db_path).resolve().parent
+        outbox = state_dir / f"outbox-{rid}.sqlite"
+        scenario = self.params.scenario
+        if index > 0:
+            scenario = str(state_dir / f"scenario-{rid}.json")
+            Path(scenario).write_text(json.dumps(offset_start(
+                json.loads(Path(self.params.scenario).read_text()), ROBOT_SPACING_M * index)))
         cmd = [
-            sys.executable, "-m", "robot_server", "--sim", self.params.scenario,
+            sys.executable, "-m", "robot_server", "--sim", scenario,
             "--robot-id", rid, "--outbox", str(outbox), "--connect", self.endpoint,
             *self.params.robot_args,
         ]

@@ -33,6 +33,14 @@ LIST_LIMIT = 200
 EXPORT_FORMATS = ("GeoJSON", "KML", "CSV", "GPX", "PNG", "PDF")
 
 
+def when(t: float) -> str:
+    """A status-change time for the operator: UTC date for POSIX times, else the robot's
+    clock (a robot that reports time since it started)."""
+    if t > 1e9:
+        return time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(t))
+    return f"t = {t:.1f} s (robot clock)"
+
+
 @dataclass(frozen=True)
 class AlarmRow:
     """What the panel shows of one alarm (local metres)."""
@@ -84,8 +92,9 @@ class AlarmsPanel:
             row = self.rows.get(self._labels.get(self.pick.value, ""))
             if row is not None and ev.client is not None:
                 cam = ev.client.camera
-                cam.look_at = (row.x, row.y, 0.0)
+                # Position first: viser moves look_at along with a new position.
                 cam.position = (row.x - 1.5, row.y - 1.5, 2.0)
+                cam.look_at = (row.x, row.y, 0.0)
 
         @self.set_status.on_click
         def _(_: viser.GuiEvent) -> None:
@@ -194,10 +203,7 @@ class AlarmsPanel:
         row = self.rows.get(aid)
         head = (f"**{aid}** at ({row.x:.3f}, {row.y:.3f}) m ± {row.sigma_m * 1e3:.0f} mm"
                 if row else aid)
-        lines = [head] + [
-            f"- {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(h.t))} UTC → "
-            f"**{h.status.value}** {h.note}" for h in hist
-        ]
+        lines = [head] + [f"- {when(h.t)} → **{h.status.value}** {h.note}" for h in hist]
         self.history.content = "  \n".join(lines)
 
     # ------------------------------------------------------------------ export

@@ -116,7 +116,7 @@ class FieldsPanel:
             self.import_paste = gui.add_button("Import pasted text")
             self.upload = gui.add_upload_button("Upload file", icon=viser.Icon.UPLOAD,
                                                 mime_type="*/*")
-        row = gui.add_button_group("Field", ("Save field", "Delete field"))
+        row = gui.add_button_group("Field", ("New field", "Save field", "Delete field"))
         self.status = gui.add_markdown("")
 
         @self.select.on_update
@@ -174,6 +174,8 @@ class FieldsPanel:
         def _(ev: viser.GuiEvent) -> None:
             if ev.target.value == "Save field":
                 self.save()
+            elif ev.target.value == "New field":
+                self.new_field()
             else:
                 self.delete()
 
@@ -305,13 +307,23 @@ class FieldsPanel:
         with self._lock:
             return self.draft.name
 
+    def new_field(self) -> None:
+        """Clear the form for a new field (nothing stored is changed)."""
+        with self._lock:
+            self.draft = FieldDraft()
+        for h in (self.name, self.country, self.region, self.notes, self.vertex_text):
+            h.value = ""
+        self.editing.value = "boundary"
+        self.select.value = NEW_FIELD
+        self.status.content = ""
+        self._redraw()
+
     def load_selected(self) -> None:
         name = self.select.value
         if name == NEW_FIELD or name not in self._names:
             with self._lock:
-                self.draft = FieldDraft()
-            for h in (self.name, self.country, self.region, self.notes):
-                h.value = ""
+                if self.draft.name is not None:  # leaving a stored field: start afresh
+                    self.draft = FieldDraft()
             self._redraw()
             return
         f = self.station.db.run(lambda s: s.field(name))

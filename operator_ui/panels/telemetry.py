@@ -33,7 +33,7 @@ def telemetry_markdown(view: RobotView) -> str:
     rows = [
         ("Pose x, y", f"{st.pose.x:.3f} m, {st.pose.y:.3f} m"),
         ("Heading", f"{math.degrees(st.pose.yaw):.1f}°"),
-        ("σ x, y, yaw", f"{sig[0] * 1e3:.0f} mm, {sig[1] * 1e3:.0f} mm, "
+        ("σ x, y, yaw", f"{sig[0] * 1e3:.1f} mm, {sig[1] * 1e3:.1f} mm, "
                         f"{math.degrees(sig[2]):.2f}°"),
         ("Localization", st.localization),
         ("DGPS", f"{fix} (quality {st.fix_quality}), HDOP {hdop}"),
@@ -87,7 +87,10 @@ class TelemetryPanel:
         st = self.station
         now = time.monotonic()
         views = [st.fleet.robots[r] for r in st.fleet.ids()]
-        self._set("links", self.links, links_markdown(views, st.selected, now))
+        stats = st.link.stats
+        errors = (f"  \nInput refused: {stats.errors} (last: {html.escape(stats.last_error)})"
+                  if stats.errors else "")
+        self._set("links", self.links, links_markdown(views, st.selected, now) + errors)
         view = st.fleet.robots.get(st.selected or "")
         if view is None:
             return

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robot_server.gait.params import GaitParams
-from robot_server.gait.stability import stability_margin, transfer_points
+from robot_server.gait.stability import stability_margin, transfer_point_scalar
 from robot_server.gait.transfer import kinematic_time
 from robot_server.model import TRIPODS
 
@@ -29,13 +29,23 @@ def feet_velocity(points: np.ndarray, twist: np.ndarray) -> np.ndarray:
     return out
 
 
-def vertical_speed(support: np.ndarray, params: GaitParams, height: float) -> float:
+def vertical_speed(support: np.ndarray, params: GaitParams, height: float,
+                   rise_band: tuple[float, float] | None = None) -> float:
     """V_BV = Kp_vv (H_m − Z_pm) [m/s] (eq. 3.18), Z_pm = mean height of the hip plane above
-    the supporting feet ``support`` (K, 3) [m, body frame], H_m = ``height`` [m]."""
+    the supporting feet ``support`` (K, 3) [m, body frame], H_m = ``height`` [m].
+
+    ``rise_band`` (lo, hi) [m], when given, clamps the height error H_m − Z_pm: how far the
+    body may rise (or sink, negative) so that the estimated ground under the work volumes
+    stays within the legs' vertical reach (``FreeGait``'s terrain look-ahead; an addition to
+    the thesis, whose constant H_m puts feet out of reach on 3 cm RMS rough ground)."""
     if not len(support):
         return 0.0
     z_pm = -float(np.mean(support[:, 2]))
-    return params.kp_vv * (height - z_pm)
+    err = height - z_pm
+    if rise_band is not None:
+        lo, hi = rise_band
+        err = min(max(err, lo), hi)
+    return params.kp_vv * err
 
 
 def levelling_rates(roll: float, pitch: float, params: GaitParams) -> tuple[float, float]:
@@ -66,14 +76,15 @@ class LiftDecision:
 
 def plan_lift(
     feet: np.ndarray, lo: np.ndarray, hi: np.ndarray, v: np.ndarray, omega: float,
-    spin: bool, params: GaitParams,
+    spin: bool, params: GaitParams, last: int | None = None,
 ) -> LiftDecision:
     """Lift-off planner (3.7), called while both tripods support.
 
     The tripod with the smaller kinematic travel lifts when (condition 1) the CoG reaches the
     start-of-transfer point of the other tripod, L(P_D, P_C, P_T, R_e) <= 0, or (condition 2)
     its own kinematic travel is used up — in both cases only if the other tripod alone keeps
-    ME > ME_min. The spinning gait lifts it at once (3.10.2). If the tripod that should lift
+    ME > ME_min. The spinning gait lifts at once the tripod that did not transfer ``last``
+    (3.10.2: "a tripod starts its transfer when the other finishes"). If the tripod that should lift
     cannot (the other's ME too small) but the other can, that one lifts instead, so the robot
     never locks itself in place. ``feet`` (6, 3) body frame; ``lo``/``hi`` (6, 2) walls.
     """
@@ -82,12 +93,14 @@ def plan_lift(
     me_other = [stability_margin(feet[list(TRIPODS[1 - i])]) for i in (0, 1)]
     x = int(np.argmin(k_trip))
     speed = float(np.hypot(*v))
+    if (spin or speed < 1e-9) and last is not None:
+        x = 1 - int(last)
     if spin or speed < 1e-9:
         fire, cond, ell = True, 0, 0.0
     else:
         r_e = speed * params.transfer_time
-        y_feet = feet[list(TRIPODS[1 - x]), :2][None]
-        ell = float(transfer_points(y_feet, v / speed, r_e).L[0])
+        ell = transfer_point_scalar(feet[list(TRIPODS[1 - x])],
+                                    (float(v[0]) / speed, float(v[1]) / speed), r_e)[0]
         cond1 = ell <= 0.0
         cond2 = k_trip[x] <= 0.0
         fire, cond = cond1 or cond2, (1 if cond1 else 2)

@@ -21,7 +21,9 @@ the supporting tripod's kinematic travel at search time.
 The spinning gait (3.10.2, also used for turns tighter than ``GaitParams.min_turn_radius``)
 uses its four conditions: (1) not forbidden along the circular ground path, (2) ME of the new
 tripod > ME_min, (3) its angular kinematic travel C_G > ρ_e, (4) body rotation during the
-transfer < ρ_e; cost C_G + k_ev·ME.
+transfer < ρ_e; cost C_G + k_ev·ME. Its fallbacks: (level 1) conditions 1–2 with C_G > 0,
+(level 2) conditions 1–2 — a new tripod with no travel left would be chosen to lift again
+at once and the other tripod would never get its turn.
 
 When no triple satisfies all conditions (speeds the work volumes cannot sustain, dense
 forbidden zones) the search falls back, in order, to triples that keep (level 1) conditions
@@ -59,6 +61,10 @@ class SearchInput:
     - ``v`` (2,) [m/s], ``omega`` [rad/s]: the body's planned horizontal twist.
     - ``support_c`` [m]: kinematic travel C_S of the supporting tripod (eq. 3.21).
     - ``spin``: use the spinning-gait conditions.
+    - ``drift``: the ground moves under the body during phase 2 (F' = flow of F back over
+      t_T2, eq. 3.20). False when the body is held still for the rest of the transfer (speed
+      gating, 3.8): then F' = F, while (v, ω) still orient the candidates, the kinematic
+      travel and conditions 2–6 for when the body walks on.
     """
 
     candidates: tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -70,6 +76,7 @@ class SearchInput:
     omega: float
     support_c: float
     spin: bool = False
+    drift: bool = True
 
 
 @dataclass(frozen=True)
@@ -182,8 +189,10 @@ def search_footholds(
         keep0 = [np.ones(len(c), bool) if fixed[i] else
                  (kin[i] > need) & ((t2[i] < t2_max) | (rate <= 1e-9))
                  for i, c in enumerate(cand)]
-        keep1 = [np.ones(len(c), bool) for c in cand]
-        stages = ((0, keep0), (1, keep1))
+        keep1 = [np.ones(len(c), bool) if fixed[i] else (kin[i] > 0) | (rate <= 1e-9)
+                 for i, c in enumerate(cand)]
+        keep2 = [np.ones(len(c), bool) for c in cand]
+        stages = ((0, keep0), (1, keep1), (2, keep2))
     else:
         need = params.transfer_time + params.t3  # (R_e + R_3) / V_CH
         keep0 = [np.ones(len(c), bool) if fixed[i] else (kin[i] > need) & (t2[i] < t2_max)
@@ -215,6 +224,7 @@ def _search_all(
     v = np.asarray(problem.v, dtype=float)[:2]
     w = float(problem.omega)
     speed = float(np.hypot(*v))
+    flow = 1.0 if problem.drift else 0.0
     t2 = [np.zeros(n) if fixed[i] else phase2_time(problem.p1[i], cand[i], params)
           for i, n in enumerate(sizes)]
     shp = tuple(sizes)
@@ -233,7 +243,7 @@ def _search_all(
     for leg in range(3):
         if fixed[leg]:
             continue
-        land = ground_flow(cand[leg][:, None, :2], v, w, -all_t[None, :])  # (N_i, 3N, 2)
+        land = ground_flow(cand[leg][:, None, :2], v, w, -flow * all_t[None, :])  # (N_i, 3N, 2)
         f_leg = np.asarray(forbidden(land), bool)
         forb |= f_leg[idx[leg], src]
 
@@ -241,7 +251,7 @@ def _search_all(
     tri = np.empty(shp + (3, 2) if fixed.any() else (0, 3, 2))
     for leg in range(3 if fixed.any() else 0):
         if fixed[leg]:
-            tri[..., leg, :] = ground_flow(cand[leg][0, :2], v, w, t_t2)
+            tri[..., leg, :] = ground_flow(cand[leg][0, :2], v, w, flow * t_t2)
         else:
             tri[..., leg, :] = np.expand_dims(cand[leg][:, :2], tuple(a for a in range(3)
                                                                        if a != leg))
@@ -250,7 +260,7 @@ def _search_all(
         k = kinematic_time(cand[leg][:, :2], problem.lo[leg], problem.hi[leg], v, w, params)
         kin_t.append(k)
     kt = [kin_t[0][:, None, None], kin_t[1][None, :, None], kin_t[2][None, None, :]]
-    kt = [k - t_t2 if fixed[i] else k for i, k in enumerate(np.broadcast_arrays(*kt))]
+    kt = [k - flow * t_t2 if fixed[i] else k for i, k in enumerate(np.broadcast_arrays(*kt))]
     kin = np.minimum(np.minimum(kt[0], kt[1]), kt[2])  # [s], min of eq. 3.16
 
     flat_tri = tri.reshape(-1, 3, 2)
@@ -269,7 +279,8 @@ def _search_all(
         else:
             g3 = g4 = np.ones(shp, bool)
         ok1 = ~forb
-        levels = [ok1 & (me > params.me_min) & g3 & g4, ok1 & (me > params.me_min)]
+        stable = ok1 & (me > params.me_min)
+        levels = [stable & g3 & g4, stable & ((c_g > 0) | (rate <= 1e-9)), stable]
         ev = c_g + params.k_ev * me
         margin, ell, kin_out = me, np.zeros(shp), c_g
     else:
@@ -309,7 +320,7 @@ def _search_all(
         i, j, k = (int(x) for x in np.unravel_index(best, shp))
         t_best = float(t_t2[i, j, k])
         landing = np.array([
-            ground_flow(cand[leg][(i, j, k)[leg], :2], v, w, -t_best) if not fixed[leg]
+            ground_flow(cand[leg][(i, j, k)[leg], :2], v, w, -flow * t_best) if not fixed[leg]
             else cand[leg][0, :2] for leg in range(3)
         ])
         return FootholdChoice(
@@ -364,13 +375,14 @@ def search_footholds_loop(
     w = float(problem.omega)
     speed = math.hypot(v[0], v[1])
     spin = problem.spin or speed < 1e-9
+    flow = 1.0 if problem.drift else 0.0
     t2 = [[0.0] * len(c) if fixed[i] else
           [float(x) for x in phase2_time(problem.p1[i], c, params)] for i, c in enumerate(cand)]
     kin_t = [[float(x) for x in kinematic_time(cand[i][:, :2], problem.lo[i], problem.hi[i],
                                                  v, w, params)] for i in range(3)]
     a = (v[0] / speed, v[1] / speed) if speed > 0 else (1.0, 0.0)
     best: list[tuple[float, tuple[int, int, int], float, float, float, float]] = []
-    n_levels = 2 if spin else 3
+    n_levels = 3
     best = [(-math.inf, (-1, -1, -1), 0.0, 0.0, 0.0, 0.0)] * n_levels
     n_valid = 0
     for i in range(len(cand[0])):
@@ -382,12 +394,12 @@ def search_footholds_loop(
                 for leg in range(3):
                     row = cand[leg][ijk[leg]]
                     if fixed[leg]:
-                        tri.append(tuple(ground_flow(row[:2], v, w, t_t2)))
-                        kin = min(kin, kin_t[leg][ijk[leg]] - t_t2)
+                        tri.append(tuple(ground_flow(row[:2], v, w, flow * t_t2)))
+                        kin = min(kin, kin_t[leg][ijk[leg]] - flow * t_t2)
                     else:
                         tri.append((float(row[0]), float(row[1])))
                         kin = min(kin, kin_t[leg][ijk[leg]])
-                        moving.append(ground_flow(row[:2], v, w, -t_t2))
+                        moving.append(ground_flow(row[:2], v, w, -flow * t_t2))
                 ok1 = not (moving and bool(np.any(forbidden(np.array(moving)))))
                 if spin:
                     rate = abs(w)
@@ -399,7 +411,8 @@ def search_footholds_loop(
                     else:
                         g34 = True
                     ev = c_g + params.k_ev * me
-                    masks = [ok1 and me > params.me_min and g34, ok1 and me > params.me_min]
+                    stable = ok1 and me > params.me_min
+                    masks = [stable and g34, stable and (c_g > 0 or rate <= 1e-9), stable]
                     rec = (ev, ijk, t_t2, me, 0.0, c_g)
                 else:
                     r_e = speed * params.transfer_time
@@ -422,7 +435,7 @@ def search_footholds_loop(
         if rec[1][0] >= 0:
             ev, ijk, t_t2, margin, ell, kin_out = rec
             landing = np.array([
-                ground_flow(cand[leg][ijk[leg], :2], v, w, -t_t2) if not fixed[leg]
+                ground_flow(cand[leg][ijk[leg], :2], v, w, -flow * t_t2) if not fixed[leg]
                 else cand[leg][0, :2] for leg in range(3)
             ])
             return FootholdChoice(index=ijk, level=lv, t_t2=t_t2, margin=margin, L=ell,

@@ -33,7 +33,7 @@ from robot_server.gait.crab import (
 )
 from robot_server.gait.footholds import FootholdChoice, SearchInput, search_footholds
 from robot_server.gait.params import GaitParams
-from robot_server.gait.stability import longitudinal_margin, stability_margin
+from robot_server.gait.stability import stability_margin, support_margins
 from robot_server.gait.terrain import TerrainMap
 from robot_server.gait.transfer import TIME_CAP, kinematic_time, work_volume_bounds
 from robot_server.gait.turning import commanded_twist, leg_motion_directions, uses_spin_rules
@@ -52,6 +52,9 @@ from robot_server.port import BodyPose
 _Z_MARGIN = 1e-3
 """[m] keep lifted feet this far inside the work volume's top plane."""
 
+_PRESS = 2e-3
+"""[m] how far below its measured touchdown point a landed foot stays commanded."""
+
 
 @dataclass
 class _Transfer:
@@ -63,6 +66,9 @@ class _Transfer:
     lift_z: np.ndarray = field(default_factory=lambda: np.zeros(3))
     target: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     descent_start: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    descended: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """[m] phase-3 descent so far, relative to the ground (body-frame z also moves with the
+    height and levelling control, which must not count as searching for ground)."""
     reached: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     landed: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     failed: bool = False
@@ -97,6 +103,12 @@ class FreeGait:
         self._lo, self._hi, self._z_lo, self._z_hi = work_volume_bounds(robot)
         self._height = (params.body_height if params.body_height is not None
                         else robot.standing_height)
+        # Ground probes of the height look-ahead: each volume's centre and ±0.8 half length.
+        c = np.array([wv.center_xy for wv in robot.work_volumes])
+        hx = np.array([[wv.half_x, 0.0] for wv in robot.work_volumes])
+        self._reach_pts = np.concatenate([c, c + 0.8 * hx, c - 0.8 * hx])
+        self._z_lo_pts = np.tile(self._z_lo, 3)
+        self._z_hi_pts = np.tile(self._z_hi, 3)
         self.reset(initial_feet_body)
 
     # ------------------------------------------------------------------ public
@@ -112,6 +124,7 @@ class FreeGait:
         self._phase = [LegPhase.SUPPORT] * 6
         self._tr: _Transfer | None = None
         self._last_choice: FootholdChoice | None = None
+        self._hip_band: tuple[float, float] | None = None
         self.transfers_started: list[tuple[float, int]] = []
         """(t, tripod) of every lift-off, for cycle statistics."""
 
@@ -126,6 +139,8 @@ class FreeGait:
         p = self.params
         if self._feet is None:
             self._feet = np.asarray(sensed.feet_body, dtype=float).copy()
+        if self._hip_band is None:
+            self._hip_band = self._reach_band(sensed.pose)
         feet = self._feet
         contact = np.asarray(sensed.contact, bool)
         v_cmd, w_cmd = commanded_twist(command)
@@ -141,15 +156,21 @@ class FreeGait:
         if tr is not None:
             stop = self._advance_transfer(tr, contact, sensed, v_cmd, w_cmd, spin,
                                           events, touchdowns)
-            if tr.landed.all():
+            just_landed = bool(tr.landed.all())
+            if just_landed:
                 self._tr = tr = None
                 for leg in range(6):
                     self._phase[leg] = LegPhase.SUPPORT
-        # 2. lift-off planner, both tripods supporting
-        if tr is None and moving:
-            dec = plan_lift(feet, self._lo, self._hi, v_cmd, w_cmd, spin, p)
+        else:
+            just_landed = False
+        # 2. lift-off planner, both tripods supporting. Not on the tick the last foot came
+        # down: the feet that just touched must take load before the other tripod goes.
+        if tr is None and moving and not just_landed:
+            last = self.transfers_started[-1][1] if self.transfers_started else None
+            dec = plan_lift(feet, self._lo, self._hi, v_cmd, w_cmd, spin, p, last)
             if dec.tripod is not None:
                 self._lift(dec.tripod, sensed.t)
+                self._hip_band = self._reach_band(sensed.pose)
                 tr = self._tr
             elif dec.condition == -1:
                 stop = StopReason.STABILITY
@@ -179,10 +200,9 @@ class FreeGait:
         self._feet[air] = out_feet[air]
 
         sup_pts = out_feet[support]
-        me = stability_margin(sup_pts) if support.sum() >= 3 else -np.inf
         a = (v_cmd / speed) if speed > 1e-9 else np.array([np.cos(command.crab_angle),
                                                           np.sin(command.crab_angle)])
-        mel = longitudinal_margin(sup_pts, a) if support.sum() >= 3 else -np.inf
+        me, mel = support_margins(sup_pts, a) if support.sum() >= 3 else (-np.inf, -np.inf)
         kin = kinematic_time(out_feet[support, :2], self._lo[support], self._hi[support],
                              v_cmd, w_cmd, p)
         rate = abs(w_cmd) if spin else speed
@@ -246,27 +266,58 @@ class FreeGait:
             self._phase[leg] = LegPhase.LIFT
         self.transfers_started.append((t, tripod))
 
-    def _world_xy(self, pose: BodyPose, pts: np.ndarray) -> np.ndarray:
-        c, s = np.cos(pose.yaw), np.sin(pose.yaw)
+    def _ground(self, pose: BodyPose, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The estimated ground H_TM (eq. 3.8) along the body z axis through body-frame
+        horizontal points ``pts`` (..., 2): its body-frame height z (...) [m] and the world xy
+        (..., 2) [m] of that ground point. Uses the full attitude: on rough ground the body
+        pitches by a few degrees, and a level-body model misplaces the ground under a front
+        foot by ~0.5 m × 0.06 rad = 3 cm (more than H_3/2 − I_T) and its world xy by
+        0.3 m × 0.06 rad = 2 cm (a third of a safety radius)."""
+        r = pose.rotation()
         x, y = pts[..., 0], pts[..., 1]
-        return np.stack([pose.x + c * x - s * y, pose.y + s * x + c * y], axis=-1)
+        z = np.full(x.shape, -self._height)
+        for _ in range(2):  # fixed point; the terrain's slope is small
+            wx = pose.x + r[0, 0] * x + r[0, 1] * y + r[0, 2] * z
+            wy = pose.y + r[1, 0] * x + r[1, 1] * y + r[1, 2] * z
+            h = self.terrain.height(np.stack([wx, wy], axis=-1))
+            z = (h - pose.z - r[2, 0] * x - r[2, 1] * y) / r[2, 2]
+        wx = pose.x + r[0, 0] * x + r[0, 1] * y + r[0, 2] * z
+        wy = pose.y + r[1, 0] * x + r[1, 1] * y + r[1, 2] * z
+        return z, np.stack([wx, wy], axis=-1)
+
+    def _reach_band(self, pose: BodyPose) -> tuple[float, float]:
+        """World heights [m] (lo, hi) between which the hip plane keeps the estimated ground
+        under every work volume (its centre and ±0.8 of its length) inside the volumes'
+        vertical range, with I_T + 1 cm to spare: the look-ahead that bounds the height
+        control (``crab.vertical_speed``). Recomputed at every lift-off (the ground the next
+        footholds will be on). When the ground spans more than the volumes allow, the middle.
+        """
+        g, _ = self._ground(pose, self._reach_pts)
+        m = max(self.terrain.uncertainty, 0.0) + 0.01
+        lo = float(np.max(g - (self._z_hi_pts - m)))
+        hi = float(np.min(g - (self._z_lo_pts + m)))
+        if lo > hi:
+            lo = hi = 0.5 * (lo + hi)
+        return pose.z + lo, pose.z + hi
 
     def _forbidden_fn(self, pose: BodyPose):  # noqa: ANN202 - closure
         """Body-frame ground points -> True where a foot must not land: forbidden in the
-        terrain map, or ground whose height band H_TM ± I_T (eq. 3.8) leaves the legs'
-        vertical reach, with room above it for the phase-2 hover (3.4, last sentence)."""
+        terrain map (safety discs grown by ``GaitParams.placement_margin``), or ground whose
+        height band H_TM ± I_T (eq. 3.8) leaves the legs' vertical reach, with room above it
+        for the phase-2 hover (3.4, last sentence)."""
         unc = max(self.terrain.uncertainty, 0.0)
         z_lo, z_hi = float(self._z_lo.max()), float(self._z_hi.min()) - 2 * _Z_MARGIN
+        margin = self.params.placement_margin
 
         def forbidden(pts: np.ndarray) -> np.ndarray:
-            w = self._world_xy(pose, np.asarray(pts, float))
-            h = self.terrain.height(w) - pose.z
-            return self.terrain.forbidden(w) | (h - unc < z_lo) | (h + unc > z_hi)
+            h, w = self._ground(pose, np.asarray(pts, float))
+            return (self.terrain.forbidden(w, margin) | (h - unc < z_lo)
+                    | (h + unc > z_hi))
 
         return forbidden
 
     def _search(self, tr: _Transfer, sensed: SensedState, v: np.ndarray, w: float,
-                spin: bool, events: list[str]) -> bool:
+                spin: bool, events: list[str], drift: bool = True) -> bool:
         assert self._feet is not None
         p = self.params
         legs = list(tr.legs)
@@ -280,7 +331,7 @@ class FreeGait:
                 cands.append(self._feet[leg][None].copy())
                 continue
             xy = candidate_footholds(self.robot, leg, float(dirs[k]), p.n_candidates)
-            h = self.terrain.height(self._world_xy(pose, xy)) - pose.z
+            h, _ = self._ground(pose, xy)
             z = np.clip(h + p.max_descent / 2, self._z_lo[leg], self._z_hi[leg] - _Z_MARGIN)
             cands.append(np.column_stack([xy, z]))
         kin_s = kinematic_time(self._feet[support_legs, :2], self._lo[support_legs],
@@ -291,7 +342,7 @@ class FreeGait:
             p1=self._feet[legs].copy(),
             fixed=tr.landed.copy(),
             lo=self._lo[legs], hi=self._hi[legs], v=v, omega=w,
-            support_c=speed * float(kin_s.min()), spin=spin,
+            support_c=speed * float(kin_s.min()), spin=spin, drift=drift,
         )
         choice = search_footholds(problem, p, self._forbidden_fn(pose))
         self._last_choice = choice
@@ -343,9 +394,11 @@ class FreeGait:
             if (done | tr.landed).all():
                 tr.stage = "search"
         if tr.stage == "search":
-            if tr.static:
-                v, w, spin = np.zeros(2), 0.0, True
-            if self._search(tr, sensed, v, w, spin, events):
+            # Body held mid-phase 2 (``static``): the ground stands still under the new
+            # landing points, but the candidates and the kinematic travel still follow the
+            # commanded motion — a search for a motionless body would rank every triple at
+            # C = 0 and could put a foot against its wall.
+            if self._search(tr, sensed, v, w, spin, events, drift=not tr.static):
                 tr.stage = "move"
                 for k, leg in enumerate(legs):
                     if not tr.landed[k]:
@@ -359,6 +412,7 @@ class FreeGait:
                     if not tr.landed[k]:
                         self._phase[leg] = LegPhase.DESCEND
                         tr.descent_start[k] = self._feet[leg, 2]
+                        tr.descended[k] = 0.0
         if tr.stage in ("move", "descend"):
             for k, leg in enumerate(legs):
                 if tr.landed[k]:
@@ -366,6 +420,16 @@ class FreeGait:
                 if contact[leg] and (tr.stage == "descend" or tr.reached[k]):
                     tr.landed[k] = True
                     self._phase[leg] = LegPhase.WAIT
+                    # The foot stopped where it met the ground, up to V_3·dt short of its
+                    # command. Carry its measured height (encoders + FK) on, pressed at most
+                    # ``_PRESS`` into the ground: a servo needs a little to push with, but a
+                    # whole tick of overshoot makes the commanded support feet disagree with
+                    # the real ones by up to 1 cm, which tilts the body when a tripod lifts.
+                    # (Not its horizontal position: footholds are planned at the walls, and a
+                    # servo's millimetre would put the foot outside its volume, C = 0.)
+                    meas = np.asarray(sensed.feet_body[leg], dtype=float)
+                    if np.all(np.abs(meas - self._feet[leg]) < 0.05):
+                        self._feet[leg, 2] = max(self._feet[leg, 2], meas[2] - _PRESS)
                     wp = sensed.pose.to_world(self._feet[leg])
                     touchdowns.append(Foothold(sensed.t, leg, tuple(float(x) for x in wp)))
         if tr.stage == "descend":
@@ -374,13 +438,13 @@ class FreeGait:
                 if tr.landed[k]:
                     continue
                 z = self._feet[leg, 2]
-                if (tr.descent_start[k] - z >= p.max_descent - 1e-9
+                if (tr.descended[k] >= p.max_descent - 1e-9
                         or z <= self._z_lo[leg] + 1e-9):
                     fail.append(k)
             if fail:
                 for k in fail:
                     leg = legs[k]
-                    wxy = self._world_xy(sensed.pose, self._feet[leg, :2])
+                    wxy = sensed.pose.to_world(self._feet[leg])
                     self.terrain.add_forbidden(float(wxy[0]), float(wxy[1]),
                                                p.failed_zone_radius, p.failed_zone_safety)
                     events.append(f"touchdown failed: {LEG_NAMES[leg]} found no ground; "
@@ -443,7 +507,10 @@ class FreeGait:
         lo, hi = self._lo[support], self._hi[support]
         zl, zh = self._z_lo[support], self._z_hi[support]
         trial = twist.copy()
-        trial[2] = vertical_speed(sup, p, self._height)
+        band = None
+        if self._hip_band is not None:
+            band = (self._hip_band[0] - sensed.pose.z, self._hip_band[1] - sensed.pose.z)
+        trial[2] = vertical_speed(sup, p, self._height, band)
         nxt = sup + feet_velocity(sup, trial) * dt
         if inside_volumes(nxt, lo, hi, zl, zh).all():
             twist[2] = trial[2]
@@ -480,7 +547,9 @@ class FreeGait:
                     tr.target[k] = g
                     if ph == LegPhase.DESCEND:
                         q = feet[leg] + ground[leg]
-                        q[2] = feet[leg, 2] - p.descent_speed * dt
+                        # Phase 3: world-vertical descent at V_3 relative to the ground.
+                        q[2] -= p.descent_speed * dt
+                        tr.descended[k] += p.descent_speed * dt
                         new[leg] = q
                         continue
                     d = g - feet[leg]

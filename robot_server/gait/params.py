@@ -1,8 +1,18 @@
 """Free-gait parameters (SPEC §2, thesis 3.11): one typed, validated dataclass.
 
 The thesis prints the transfer speeds as "m/s" (V_1 = 100, V_2 = 300, V_3 = 100); they are
-mm/s. Heights H_1, H_3 are printed negative (downwards in the body frame); here they are
-positive magnitudes: lift H_1 and maximum descent H_3.
+mm/s. It prints H_1 = −130 mm, H_2 = −110 mm, H_3 = −200 mm: these are *heights in the body
+frame* (the standing foot plane is at −200 mm), not distances. Phase 1 lifts the foot from
+−200 to −130 mm (H_1 here = 0.07 m); phase 3 may descend from the phase-2 height −110 mm down
+to −200 mm (H_3 here = 0.09 m). As 3.6.1 states, phase 2 ends H_3/2 = 0.045 m above the
+estimated ground, which exceeds the terrain uncertainty I_T = 0.01…0.04 m.
+
+Read literally as distances (lift 0.13 m, descent 0.20 m: t_1 = 1.3 s, t_3 = 2 s at
+0.1 m/s), conditions 3.22–3.23 need C(F) = ξ − R_1 > R_e + R_3 with R_e > R_1 + R_T2 + R_3
+(eq. 3.25), i.e. a travel to the wall ξ > V·(2·t_1 + 2·t_3 + t_2) ≈ V·7.6 s: 0.61 m at
+80 mm/s, more than any work volume that fits SILO6's legs (a 0.36 m stroke, twice
+``model.SILO6.wv_half_x``). The thesis's ~80 mm/s limit (3.11) is reproduced only with the
+body-frame reading; see ``docs/gait.md``.
 """
 
 from __future__ import annotations
@@ -17,16 +27,22 @@ class GaitParams:
     Stability and transfer (thesis 3.3, 3.6, 3.11):
 
     - ``me_min`` ME_min [m] (def. 3.1), (0, 0.3]: floor of the stability margin. 0.05.
-    - ``lift_height`` H_1 [m] (eq. 3.9), (0, 0.3]: phase-1 lift. 0.13.
+    - ``lift_height`` H_1 [m] (eq. 3.9), (0, 0.3]: phase-1 lift. 0.07 (−200 → −130 mm in
+      the thesis's body frame, module docstring).
     - ``max_descent`` H_3 [m] (eq. 3.12), (0, 0.5]: longest phase-3 descent; phase 2 ends
-      H_3/2 above the estimated ground, so H_3/2 must exceed the terrain uncertainty I_T. 0.20.
+      H_3/2 above the estimated ground, so H_3/2 must exceed the terrain uncertainty I_T. 0.09
+      (from the phase-2 height −110 mm down to −200 mm).
     - ``lift_speed`` V_1 [m/s] (eq. 3.9), > 0: 0.10.
     - ``move_speed`` V_2 [m/s] (eq. 3.10), > 0: 0.30.
     - ``descent_speed`` V_3 [m/s] (eq. 3.12), > 0: 0.10.
     - ``transfer_time`` [s], > 0: the typical transfer time that turns the body speed into
       R_e (3.7: "R_e se calcula estimando un tiempo típico de transferencia"). It must exceed
-      the worst-case transfer H_1/V_1 + t_2 + H_3/V_3 or condition 6 (eq. 3.25) never holds;
-      4.2 s = 1.3 + 0.9 + 2.0.
+      the worst-case transfer H_1/V_1 + t_2 + H_3/V_3 or condition 6 (eq. 3.25) never holds:
+      3.0 s = 0.7 + 1.4 + 0.9 admits phase-2 moves up to 0.42 m at V_2 (a full 0.36 m stroke
+      plus the phase-1 drift). Conditions 3–4 then need a time to the wall of
+      t_1 + t_3 + t_e = 4.6 s, which the foremost candidates (0.351 m from the rear wall)
+      give up to 0.351/4.6 = 76 mm/s: the speed where the six conditions can no longer all
+      hold, the thesis's "above ~80 mm/s both margins reach 0" (3.11).
     - ``terrain_uncertainty`` I_T [m] (eq. 3.8), >= 0 and < H_3/2: used when the terrain map
       gives none. 0.01.
 
@@ -47,15 +63,18 @@ class GaitParams:
       (3.10.2: "radios excesivamente pequeños"). 0.3.
     - ``failed_zone_radius`` / ``failed_zone_safety`` [m]: forbidden zone declared where a
       touchdown failed (3.9.3). 0.025 / 0.05.
+    - ``placement_margin`` [m], [0, 0.05]: the foothold search keeps planned landing points
+      this far outside every safety circle, so that a real foot's placement error (1–3 mm
+      in MuJoCo) does not put it inside the disc the thesis allows it to touch (3.11). 0.005.
     """
 
     me_min: float = 0.05
-    lift_height: float = 0.13
-    max_descent: float = 0.20
+    lift_height: float = 0.07
+    max_descent: float = 0.09
     lift_speed: float = 0.10
     move_speed: float = 0.30
     descent_speed: float = 0.10
-    transfer_time: float = 4.2
+    transfer_time: float = 3.0
     terrain_uncertainty: float = 0.01
     k_ev: float = 0.01
     n_candidates: int = 15
@@ -65,6 +84,7 @@ class GaitParams:
     min_turn_radius: float = 0.3
     failed_zone_radius: float = 0.025
     failed_zone_safety: float = 0.05
+    placement_margin: float = 0.005
 
     @property
     def t1(self) -> float:
@@ -94,6 +114,7 @@ class GaitParams:
             ("min_turn_radius", self.min_turn_radius, 0.0, 100.0),
             ("failed_zone_radius", self.failed_zone_radius, 0.0, 1.0),
             ("failed_zone_safety", self.failed_zone_safety, 0.0, 2.0),
+            ("placement_margin", self.placement_margin, 0.0, 0.05),
         ]
         for name, value, lo, hi in checks:
             if not (lo <= value <= hi):  # also rejects NaN

@@ -7,6 +7,7 @@ unless given. Tripods are ordered (P_D, P_C, P_T) = front, centre, rear foot as 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,13 +17,13 @@ _EPS_SLOPE = 1e-12
 
 
 # ---------------------------------------------------------------- support polygon, ME, MEL
-def support_polygon(points: np.ndarray) -> np.ndarray:
-    """Convex hull (H, 2) [m], counter-clockwise, of the supporting feet ``points`` (K, >=2)
-    (Def. 2.8: the horizontal projection of the supporting feet). Collinear points on the hull
-    are dropped; fewer than 3 distinct points give a degenerate hull (H < 3)."""
+# The support polygon has at most six vertices and is evaluated several times per control
+# tick: plain Python floats beat numpy's per-call overhead by an order of magnitude here.
+def _hull(points: np.ndarray) -> list[tuple[float, float]]:
+    """Convex hull of the horizontal projections, counter-clockwise (monotone chain)."""
     pts = sorted(set(map(tuple, np.asarray(points, dtype=float)[:, :2].tolist())))
     if len(pts) < 3:
-        return np.array(pts, dtype=float).reshape(-1, 2)
+        return pts
 
     def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
         out: list[tuple[float, float]] = []
@@ -36,32 +37,58 @@ def support_polygon(points: np.ndarray) -> np.ndarray:
         return out
 
     lower, upper = half(pts), half(pts[::-1])
-    return np.array(lower[:-1] + upper[:-1])
+    return lower[:-1] + upper[:-1]
 
 
-def _polygon_halfplanes(hull: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inward unit normals (H, 2) and offsets (H,) so that n·p − c is the signed distance of p
-    to each edge line of the CCW ``hull`` (positive inside)."""
-    e = np.empty_like(hull)
-    e[:-1] = hull[1:] - hull[:-1]
-    e[-1] = hull[0] - hull[-1]
-    length = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2)
-    n = np.empty_like(hull)
-    n[:, 0] = -e[:, 1] / length
-    n[:, 1] = e[:, 0] / length
-    return n, n[:, 0] * hull[:, 0] + n[:, 1] * hull[:, 1]
+def _halfplanes(hull: list[tuple[float, float]]) -> list[tuple[float, float, float]]:
+    """(n_x, n_y, c) per edge of the CCW ``hull``: inward unit normal n and offset c, so that
+    n·p − c is the signed distance of p to the edge line (positive inside)."""
+    out = []
+    for i, (ax, ay) in enumerate(hull):
+        bx, by = hull[(i + 1) % len(hull)]
+        ex, ey = bx - ax, by - ay
+        length = math.hypot(ex, ey)
+        nx, ny = -ey / length, ex / length
+        out.append((nx, ny, nx * ax + ny * ay))
+    return out
+
+
+def support_polygon(points: np.ndarray) -> np.ndarray:
+    """Convex hull (H, 2) [m], counter-clockwise, of the supporting feet ``points`` (K, >=2)
+    (Def. 2.8: the horizontal projection of the supporting feet). Collinear points on the hull
+    are dropped; fewer than 3 distinct points give a degenerate hull (H < 3)."""
+    return np.array(_hull(points), dtype=float).reshape(-1, 2)
+
+
+def _cog(cog: np.ndarray | None) -> tuple[float, float]:
+    return (0.0, 0.0) if cog is None else (float(cog[0]), float(cog[1]))
+
+
+def _me(planes: list[tuple[float, float, float]], cx: float, cy: float) -> float:
+    return min(nx * cx + ny * cy - c for nx, ny, c in planes)
+
+
+def _mel(planes: list[tuple[float, float, float]], cx: float, cy: float, ax: float,
+         ay: float) -> float:
+    t_hi, t_lo = math.inf, -math.inf
+    for nx, ny, c in planes:
+        d0 = nx * cx + ny * cy - c  # signed distance at the CoG
+        k = nx * ax + ny * ay  # its rate along the direction
+        if k < -_EPS_SLOPE:
+            t_hi = min(t_hi, -d0 / k)  # exits ahead
+        elif k > _EPS_SLOPE:
+            t_lo = max(t_lo, -d0 / k)  # exits behind
+    return min(t_hi, -t_lo)
 
 
 def stability_margin(points: np.ndarray, cog: np.ndarray | None = None) -> float:
     """Stability margin ME [m] (Def. 2.9): smallest distance from the CoG projection to the
     edges of the support polygon of ``points`` (K, >=2); negative when the CoG is outside.
     Fewer than three non-collinear feet give ``-inf`` (no support area)."""
-    hull = support_polygon(points)
+    hull = _hull(points)
     if len(hull) < 3:
         return -np.inf
-    c = np.zeros(2) if cog is None else np.asarray(cog, dtype=float)[:2]
-    n, off = _polygon_halfplanes(hull)
-    return float((n @ c - off).min())
+    return _me(_halfplanes(hull), *_cog(cog))
 
 
 def longitudinal_margin(
@@ -70,20 +97,57 @@ def longitudinal_margin(
     """Longitudinal stability margin MEL [m] (Def. 2.12): the smaller of the distances from
     the CoG to the support-polygon boundary, forward and backward along the unit
     ``direction`` (2,). Negative when the CoG is outside; ``-inf`` without a support area."""
-    hull = support_polygon(points)
+    return support_margins(points, direction, cog)[1]
+
+
+def support_margins(
+    points: np.ndarray, direction: np.ndarray, cog: np.ndarray | None = None
+) -> tuple[float, float]:
+    """(ME, MEL) [m] of the support polygon of ``points`` (K, >=2) — ``stability_margin`` and
+    ``longitudinal_margin`` from one hull; (−inf, −inf) without a support area."""
+    hull = _hull(points)
     if len(hull) < 3:
-        return -np.inf
-    c = np.zeros(2) if cog is None else np.asarray(cog, dtype=float)[:2]
-    a = np.asarray(direction, dtype=float)[:2]
-    a = a / np.linalg.norm(a)
-    n, off = _polygon_halfplanes(hull)
-    d0 = n @ c - off  # signed distances at the CoG
-    k = n @ a  # their rate along the direction
-    with np.errstate(divide="ignore"):
-        t = -d0 / k
-    t_hi = np.min(t[k < -_EPS_SLOPE], initial=np.inf)  # exits ahead
-    t_lo = np.max(t[k > _EPS_SLOPE], initial=-np.inf)  # exits behind
-    return float(min(t_hi, -t_lo))
+        return -np.inf, -np.inf
+    planes = _halfplanes(hull)
+    cx, cy = _cog(cog)
+    ax, ay = float(direction[0]), float(direction[1])
+    n = math.hypot(ax, ay)
+    return _me(planes, cx, cy), _mel(planes, cx, cy, ax / n, ay / n)
+
+
+def transfer_point_scalar(
+    tripod: np.ndarray, direction: tuple[float, float], r_e: float
+) -> tuple[float, float]:
+    """(L, ME_t) [m] of one tripod (3, >=2) for the unit path ``direction`` and R_e ``r_e``
+    [m] (Def. 3.2–3.4, the same 1-D max-min as ``transfer_points``) with plain Python floats:
+    the lift-off planner evaluates it every control tick."""
+    (dx, dy), (cx, cy), (tx, ty) = (tuple(map(float, q[:2])) for q in tripod)
+    area2 = (cx - dx) * (ty - dy) - (cy - dy) * (tx - dx)
+    if abs(area2) <= 1e-12:
+        return 0.0, -math.inf
+    sgn = 1.0 if area2 >= 0 else -1.0
+    ax, ay = float(direction[0]), float(direction[1])
+    lines = []
+    for (px, py), (qx, qy) in (((dx, dy), (cx, cy)), ((cx, cy), (tx, ty)), ((tx, ty), (dx, dy))):
+        ex, ey = qx - px, qy - py
+        n = math.hypot(ex, ey)
+        nx, ny = -sgn * ey / n, sgn * ex / n
+        lines.append((-(nx * px + ny * py), nx * ax + ny * ay))
+    best_v, best_s, cap = math.inf, 0.0, math.inf
+    for ci, ki in lines:
+        if abs(ki) <= _EPS_SLOPE:
+            cap = min(cap, ci)
+            continue
+        if ki <= 0:
+            continue
+        for cj, kj in lines:
+            if kj >= -_EPS_SLOPE:
+                continue
+            s = (cj + kj * r_e - ci) / (ki - kj)
+            val = ci + ki * s
+            if val < best_v:
+                best_v, best_s = val, s
+    return best_s, min(best_v, cap)
 
 
 # ---------------------------------------------------------------- tripods, vectorized

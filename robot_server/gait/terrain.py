@@ -86,13 +86,24 @@ class TerrainMap:
                              f"{radius}, safety_radius {safety}")
         self._zones = np.vstack([self._zones, vals])
 
+    def remove_forbidden(self, x: float, y: float, radius: float | None = None) -> int:
+        """Withdraw the zones centred at (``x``, ``y``) [m] (and of ``radius`` [m] if given),
+        e.g. a provisional mine zone its final alarm replaces; returns how many went."""
+        z = self._zones
+        hit = (np.abs(z[:, 0] - x) <= 1e-9) & (np.abs(z[:, 1] - y) <= 1e-9)
+        if radius is not None:
+            hit &= np.abs(z[:, 2] - radius) <= 1e-9
+        self._zones = z[~hit]
+        return int(hit.sum())
+
     @property
     def forbidden_zones(self) -> np.ndarray:
         """(K, 4) forbidden zones: x, y, radius, safety radius [m, world] (a copy)."""
         return self._zones.copy()
 
-    def in_safety_disc(self, xy: np.ndarray) -> np.ndarray:
-        """True where ``xy`` (..., >=2) lies strictly inside a safety disc; shape (...)."""
+    def in_safety_disc(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """True where ``xy`` (..., >=2) lies strictly inside a safety disc grown by
+        ``margin`` [m] (>= 0); shape (...)."""
         xy = np.asarray(xy, dtype=float)[..., :2]
         out = np.zeros(xy.shape[:-1], bool)
         if not len(self._zones) or not xy.size:
@@ -100,7 +111,7 @@ class TerrainMap:
         flat = xy.reshape(-1, 2)
         z = self._zones
         lo, hi = flat.min(axis=0), flat.max(axis=0)
-        reach = z[:, 3]
+        reach = z[:, 3] + margin
         near = ((z[:, 0] + reach >= lo[0]) & (z[:, 0] - reach <= hi[0])
                 & (z[:, 1] + reach >= lo[1]) & (z[:, 1] - reach <= hi[1]))
         z = z[near]
@@ -111,13 +122,17 @@ class TerrainMap:
         for i in range(0, len(flat), chunk):
             p = flat[i:i + chunk]
             d2 = (p[:, None, 0] - z[:, 0]) ** 2 + (p[:, None, 1] - z[:, 1]) ** 2
-            res[i:i + chunk] = (d2 < z[:, 3] ** 2).any(axis=1)
+            res[i:i + chunk] = (d2 < (z[:, 3] + margin) ** 2).any(axis=1)
         return res.reshape(out.shape)
 
-    def forbidden(self, xy: np.ndarray) -> np.ndarray:
+    def forbidden(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """True where a foot centre must not land at ``xy`` (..., >=2) [m, world]: inside a
-        safety disc, or (with ``require_swept``) on unswept ground. Shape (...)."""
-        out = self.in_safety_disc(xy)
+        safety disc grown by ``margin`` [m] (the gait's placement margin), or (with
+        ``require_swept``) on unswept ground. Shape (...)."""
+        if not (margin >= 0.0 and np.isfinite(margin)):
+            raise ValueError(f"TerrainMap.forbidden: margin must be a finite value >= 0, got "
+                             f"{margin}")
+        out = self.in_safety_disc(xy, margin)
         if self.require_swept:
             out |= ~self.swept(xy)
         return out

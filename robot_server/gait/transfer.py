@@ -28,6 +28,21 @@ margins stay finite."""
 _EPS_W = 1e-9
 """[rad/s] yaw rates below this are a straight translation."""
 
+MAX_TURN_RADIUS = 1.0e3
+"""[m] turns wider than this are a straight translation. Over a 0.4 m stroke such an arc
+departs from its chord by s²/8r < 0.02 mm, while the circle formulas about a centre
+kilometres away lose precision (arccos near ±1): a tracker's residual yaw rate of 1e-8 rad/s
+at 0.05 m/s (r = 5000 km) made every foot look outside its volume and stalled the gait."""
+
+
+def is_straight(v: np.ndarray, omega: float) -> bool:
+    """True when the twist (v (2,) [m/s], ω [rad/s]) is treated as a straight translation:
+    |ω| below 1e-9 rad/s, or a turn radius |v|/|ω| above ``MAX_TURN_RADIUS``."""
+    w = abs(float(omega))
+    if w < _EPS_W:
+        return True
+    return float(np.hypot(v[0], v[1])) > MAX_TURN_RADIUS * w
+
 
 def work_volume_bounds(robot: SILO6) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-leg work-volume walls: ``lo``, ``hi`` (6, 2) [m] horizontal, ``z_lo``, ``z_hi`` (6,)."""
@@ -54,7 +69,7 @@ def ground_flow(
     p = np.asarray(points, dtype=float)[..., :2]
     v = np.asarray(v, dtype=float)[:2]
     t = np.asarray(t, dtype=float)
-    if abs(omega) < _EPS_W:
+    if is_straight(v, omega):
         return p - v * t[..., None]
     c = np.array([-v[1] / omega, v[0] / omega])
     q = p - c
@@ -73,39 +88,40 @@ def time_to_wall(
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     v = np.asarray(v, dtype=float)[:2]
     inside = np.all((p >= lo - 1e-12) & (p <= hi + 1e-12), axis=-1)
-    if abs(omega) < _EPS_W:
-        u = -v
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_hi = np.where(u > 1e-15, (hi - p) / u, np.inf)
-            t_lo = np.where(u < -1e-15, (lo - p) / u, np.inf)
-        t = np.minimum(t_hi, t_lo).min(axis=-1)
-        t = np.where(inside, np.maximum(t, 0.0), 0.0)
-        return np.minimum(t, TIME_CAP)
+    if is_straight(v, omega):
+        # Per axis the ground moves at −v: the wall ahead of that motion is hit first.
+        t = np.full(p.shape[:-1], TIME_CAP)
+        for axis in (0, 1):
+            u = -float(v[axis])
+            if u > 1e-15:
+                t = np.minimum(t, (hi[..., axis] - p[..., axis]) / u)
+            elif u < -1e-15:
+                t = np.minimum(t, (lo[..., axis] - p[..., axis]) / u)
+        return np.where(inside, np.maximum(t, 0.0), 0.0)
     # Circle about the turn centre c; angle(θ) = φ + σθ with θ = |ω| t, σ = −sign ω.
     c = np.array([-v[1] / omega, v[0] / omega])
     q = p - c
-    r = np.linalg.norm(q, axis=-1)
+    r = np.hypot(q[..., 0], q[..., 1])
     phi = np.arctan2(q[..., 1], q[..., 0])
     sigma = -np.sign(omega)
     two_pi = 2 * np.pi
-    safe_r = np.where(r > 1e-12, r, 1.0)
-    sols = []
-    for axis, bounds in ((0, (lo, hi)), (1, (lo, hi))):
-        for b in bounds:
-            u = (b[..., axis] - c[axis]) / safe_r
-            ok = (np.abs(u) <= 1.0) & (r > 1e-12)
-            uc = np.clip(u, -1.0, 1.0)
-            if axis == 0:
-                roots = (np.arccos(uc), -np.arccos(uc))
-            else:
-                roots = (np.arcsin(uc), np.pi - np.arcsin(uc))
-            for ang in roots:
-                th = np.mod(sigma * (ang - phi), two_pi)
-                th = np.where(th < 1e-12, two_pi, th)
-                sols.append(np.where(ok, th, np.inf))
-    psi = np.min(np.stack(sols, axis=-1), axis=-1)
-    # A point on a wall and moving outwards leaves at once.
-    probe = ground_flow(p, v, omega, 1e-7 / abs(omega))
+    safe_r = np.where(r > 1e-12, r, 1.0)[..., None]
+    # The four walls at once: x = lo_x, hi_x at angles ±arccos, y = lo_y, hi_y at arcsin and
+    # π − arcsin (all eight roots stacked on the last axis).
+    lo_b, hi_b = np.broadcast_to(lo, p.shape), np.broadcast_to(hi, p.shape)
+    ux = (np.stack([lo_b[..., 0], hi_b[..., 0]], -1) - c[0]) / safe_r
+    uy = (np.stack([lo_b[..., 1], hi_b[..., 1]], -1) - c[1]) / safe_r
+    ax = np.arccos(np.clip(ux, -1.0, 1.0))
+    ay = np.arcsin(np.clip(uy, -1.0, 1.0))
+    roots = np.concatenate([ax, -ax, ay, np.pi - ay], axis=-1)
+    okx, oky = np.abs(ux) <= 1.0, np.abs(uy) <= 1.0
+    ok = np.concatenate([okx, okx, oky, oky], axis=-1) & (r > 1e-12)[..., None]
+    th = np.mod(sigma * (roots - phi[..., None]), two_pi)
+    th = np.where(th < 1e-12, two_pi, th)
+    psi = np.where(ok, th, np.inf).min(axis=-1)
+    # A point on a wall and moving outwards leaves at once: probe 1e-7 m along its circle
+    # (a fixed time step would carry slow, far-out points metres away).
+    probe = ground_flow(p, v, omega, 1e-7 / (abs(omega) * np.maximum(r, 1e-6)))
     leaving = ~np.all((probe >= lo - 1e-15) & (probe <= hi + 1e-15), axis=-1)
     psi = np.where(inside & ~leaving, psi, 0.0)
     return np.minimum(psi / abs(omega), TIME_CAP)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from robot_server.gait.params import GaitParams
+from robot_server.gait.transfer import is_straight
 from robot_server.gait.types import GaitCommand, GaitMode
 
 
@@ -34,7 +35,7 @@ def uses_spin_rules(v: np.ndarray, omega: float, mode: GaitMode, params: GaitPar
     speed = float(np.hypot(*v))
     if mode == GaitMode.SPIN:
         return True
-    if abs(omega) < 1e-9:
+    if speed > 1e-9 and is_straight(v, omega):
         return False
     return speed < params.min_turn_radius * abs(omega)
 
@@ -42,7 +43,7 @@ def uses_spin_rules(v: np.ndarray, omega: float, mode: GaitMode, params: GaitPar
 def turn_centre(v: np.ndarray, omega: float) -> np.ndarray | None:
     """Turn centre (2,) [m, body frame] of twist (v, ω): the point with zero velocity,
     c = (−v_y/ω, v_x/ω); None for a straight motion."""
-    if abs(omega) < 1e-9:
+    if is_straight(v, omega):
         return None
     return np.array([-v[1] / omega, v[0] / omega])
 

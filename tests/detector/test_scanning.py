@@ -100,9 +100,10 @@ def test_a_standing_robot_builds_a_lead() -> None:
     sweep = ArmSweep()
     ticks = _walk(0.0, 10.0, sweep)
     pose = ticks[-1][0]
-    # Lines advance to the front of the reachable band (0.60, 0.72, then 0.74):
-    # lead = 0.74 + 0.075 − 0.565 = 0.25 m.
-    assert sweep.lead_m(pose, ROBOT) == pytest.approx(0.74 + 0.075 - 0.565)
+    # Lines advance to the front of the reachable band (0.60, 0.72, then 0.78, where the
+    # 0.58 m half pass is still within the 0.682 m reach): lead = 0.78 + 0.075 − (0.42 + 0.18
+    # + 0.025) = 0.23 m (front work volume centre 0.42, half stroke 0.18, foot radius 0.025).
+    assert sweep.lead_m(pose, ROBOT) == pytest.approx(0.78 + 0.075 - 0.625)
 
 
 def test_feet_only_land_on_swept_ground_when_walking_ahead() -> None:
@@ -136,8 +137,11 @@ def test_feet_only_land_on_swept_ground_when_walking_ahead() -> None:
         assert terrain.swept(world[inside_wv]).all(), f"unswept foothold at t = {t:.1f} s"
         checked += int(inside_wv.sum())
     assert checked > 10_000
-    # It waited for the first pass (2.3 s) and then walked at full speed.
-    assert 10 <= waited <= 30
+    # It waited for the first pass (2.3 s), then walked at full speed or stood (the gate scales
+    # nothing at 0.05 m/s < g/T = 0.0517 m/s). With the 0.36 m stroke the front feet reach
+    # 0.625 m, so the lead of the last completed pass runs out inside the 0.60–0.78 m band
+    # once per few passes: the robot stands ≈ 12 % of the time (75 of 600 ticks, seed-free).
+    assert 23 <= waited <= 0.15 * 600
     assert x == pytest.approx(0.05 * (60.0 - 0.1 * waited), abs=0.01)
     # Ground beside the strip is not swept, so the gait may not step there.
     assert not terrain.swept(np.array([[1.0, 0.80]]))[0]
@@ -153,9 +157,9 @@ def test_feet_only_land_on_swept_ground_when_walking_ahead() -> None:
         (GaitCommand(speed=0.05, crab_angle=np.pi), 0.1, False, 0.0, "walks away"),
         (GaitCommand(speed=0.05, crab_angle=np.radians(30)), 0.1, False, 0.0, "drifts"),
         (GaitCommand(speed=0.05), -0.01, False, 0.0, "waiting for the arm"),
-        # Spinning at 0.2 rad/s: the line end (0.74, 0.58) at ρ = 0.940 m moves 0.188 m/s.
+        # Spinning at 0.2 rad/s: the line end (0.78, 0.58) at ρ = 0.972 m moves 0.194 m/s.
         (GaitCommand(yaw_rate=0.2, mode=GaitMode.SPIN), 0.1, True,
-         0.12 / 2.32 / (0.2 * np.hypot(0.74, 0.58)), "sweep rate"),
+         0.12 / 2.32 / (0.2 * np.hypot(0.78, 0.58)), "sweep rate"),
         (GaitCommand(), -1.0, True, 1.0, ""),
     ],
 )

@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -160,16 +161,16 @@ class Rig:
 
     # -- the common end check ----------------------------------------------------------------
     def outbox_alarms(self) -> list[tuple[int, str]]:
-        with sqlite3.connect(self.outbox) as db:
+        with closing(sqlite3.connect(f"file:{self.outbox}?mode=ro", uri=True)) as db:
             return db.execute("SELECT seq, id FROM alarm ORDER BY seq").fetchall()
 
     def station_alarms(self) -> list[tuple[int, str]]:
-        with sqlite3.connect(self.station_db) as db:
+        with closing(sqlite3.connect(self.station_db)) as db:
             return db.execute("SELECT seq, id FROM alarms WHERE robot_id = ? ORDER BY seq",
                               (self.rid,)).fetchall()
 
     def station_events(self) -> list[str]:
-        with sqlite3.connect(self.station_db) as db:
+        with closing(sqlite3.connect(self.station_db)) as db:
             return [f"{c} {t}" for c, t in db.execute("SELECT code, text FROM events ORDER BY id")]
 
     def check_end(self, obs: Observer, *, expect_codes: tuple[str, ...],

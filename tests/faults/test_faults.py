@@ -139,7 +139,7 @@ def test_link_drop_and_restore_through_the_hub(rig):
         _mission_running(obs, 1)
         obs.wait(lambda s: s.safety.stations == 1, 20, "the station's token")
         n = len(r.outbox_alarms())
-        t_cut = time.monotonic()
+        pre = obs.state()  # the robot's clock (uptime) at the cut, within one state period
         r.hub.kill9()  # every link goes: robot, station and observer each lose the hub
         time.sleep(4.0)  # the outage (robot time: 40 s at rate 10)
         t_restore = time.monotonic()
@@ -161,7 +161,7 @@ def test_link_drop_and_restore_through_the_hub(rig):
         # Events of the outage were published into the void; the reconnecting station is told.
         res = r.check_end(obs, expect_codes=("station_up", "paused (station_link_lost"))
         record("Zenoh link drop (hub kill -9) + restore",
-               to_safe_s=round(paused.safety.since - (paused.uptime - (t_seen - t_cut)), 2),
+               to_safe_s=round(paused.safety.since - pre.uptime, 2),
                to_recover_s=round(t_synced - t_restore, 2),
                to_resume_s=round(t_resumed - t_restore, 2), **res)
     finally:
@@ -219,7 +219,7 @@ def small_fs(tmp_path):
 
 def _fill(path) -> None:
     """Write zeros into ``path`` until the file system is full."""
-    with open(path, "wb") as f:
+    with open(path, "wb", buffering=0) as f:
         try:
             while True:
                 f.write(b"\0" * 4096)

@@ -126,8 +126,9 @@ def test_forbidden_zones_are_what_keeps_the_feet_out() -> None:
 @pytest.mark.parametrize("speed", [0.025, 0.05])
 def test_quasi_periodic_gait_on_flat_ground(speed: float) -> None:
     """The free gait settles into a wave-like pattern by itself (Fig. 3.10): after the first
-    cycle the tripods' transfer periods vary by less than 5 % (coefficient of variation)."""
-    run = run_loop(GaitCommand(speed=speed), 90.0)
+    cycle the tripods' transfer periods vary by less than 5 % (coefficient of variation).
+    At 25 mm/s a cycle lasts ~14 s (0.36 m stroke), so the run lasts 150 s."""
+    run = run_loop(GaitCommand(speed=speed), 150.0)
     assert_sane(run)
     periods = tripod_periods(run)
     assert len(periods) >= 10
@@ -140,11 +141,36 @@ def test_quasi_periodic_gait_on_flat_ground(speed: float) -> None:
 SWEEP = [0.025, 0.03, 0.035, 0.04, 0.05, 0.06, 0.07, 0.08, 0.09, 0.10]
 
 
+def search_levels(run: Run) -> list[int]:
+    """Fallback level of each foothold search (0 = all six conditions 3.20–3.25 held)."""
+    levels, prev = [], None
+    for o in run.out:
+        stage = o.extras["transfer_stage"]
+        if stage == "move" and prev != "move":
+            levels.append(int(o.extras["search_level"]))
+        prev = stage
+    return levels
+
+
+def crossing(xs: list[float], ys: np.ndarray, level: float) -> float | None:
+    """First x where the sampled ys fall to ``level`` (linear interpolation), or None."""
+    below = np.flatnonzero(ys <= level)
+    if not len(below):
+        return None
+    k = int(below[0])
+    if k == 0:
+        return xs[0]
+    x0, x1, y0, y1 = xs[k - 1], xs[k], ys[k - 1], ys[k]
+    return float(x0 + (x1 - x0) * (y0 - level) / (y0 - y1)) if y0 != y1 else float(x1)
+
+
 def speed_sweep(duration: float = 40.0) -> dict:
     """Runs the thesis's third simulation (k_ev = 0.01, speeds 25 → 100 mm/s) and returns per
-    speed the cycle time, margins and achieved speed, plus the speed at which the kinematic
-    margin reaches 0 — where the gait can no longer hold the commanded speed (thesis: both
-    margins reach 0 above ~80 mm/s)."""
+    speed the cycle time, margins, achieved speed and the share of transfers whose footholds
+    met all six conditions, plus two limits: the speed where that share falls below one half
+    (the conditions' margins reach 0: the thesis's "above ~80 mm/s both margins reach 0",
+    3.11; ``GaitParams.transfer_time`` puts it at 76 mm/s) and the speed at which the
+    kinematic margin itself reaches 0 (the body has to be held)."""
     rows = []
     for v in SWEEP:
         run = run_loop(GaitCommand(speed=v), duration)
@@ -154,51 +180,59 @@ def speed_sweep(duration: float = 40.0) -> dict:
         kin = np.array([o.kinematic_margin for o, t in zip(run.out, run.t, strict=True)
                         if t >= t_cycle])
         stopped = np.mean([o.stop_reason == StopReason.KINEMATIC for o in run.out])
+        levels = search_levels(run)
         rows.append({
             "speed": v, "cycle": float(tripod_periods(run).mean()),
             "min_me": float(run.margins[run.walking].min()),
             "mean_me": float(run.margins.mean()),
             "min_c": float(kin.min()), "stopped_fraction": float(stopped),
             "achieved": float((run.xy[-1, 0] - run.xy[0, 0]) / run.t[-1]),
+            "all_six": float(np.mean(np.array(levels[1:]) == 0)),
         })
-    # The kinematic margin's minimum over a run falls with speed; interpolate its zero
-    # between the last speed where it stayed positive and the next one.
     min_c = np.array([r["min_c"] for r in rows])
-    k = int(np.argmax(min_c <= 1e-6)) if (min_c <= 1e-6).any() else len(rows) - 1
-    if 0 < k:
-        v0, v1, c0, c1 = SWEEP[k - 1], SWEEP[k], min_c[k - 1], min_c[k]
-        v_zero = v0 + (v1 - v0) * c0 / (c0 - c1) if c0 != c1 else v1
-    else:
-        v_zero = SWEEP[0]
+    v_zero = crossing(SWEEP, min_c, 1e-6)
+    v_six = crossing(SWEEP, np.array([r["all_six"] for r in rows]), 0.5)
     # The gait "starts failing" where it has to hold the body for > 1 % of the time.
     fail = next((r["speed"] for r in rows if r["stopped_fraction"] > 0.01), None)
-    return {"rows": rows, "margin_zero_speed": float(v_zero), "failing_speed": fail}
+    return {"rows": rows, "margin_zero_speed": v_zero, "six_conditions_speed": v_six,
+            "failing_speed": fail}
 
 
 def test_speed_sweep_cycle_time_falls_and_the_gait_slows_instead_of_tipping() -> None:
     res = speed_sweep()
     rows = res["rows"]
-    print("\n| V [mm/s] | cycle [s] | min ME [m] | min C [m] | held [%] | achieved [mm/s] |")
+    print("\n| V [mm/s] | cycle [s] | min ME [m] | min C [m] | all six [%] | held [%] | "
+          "achieved [mm/s] |")
     for r in rows:
         print(f"| {1e3 * r['speed']:.0f} | {r['cycle']:.2f} | {r['min_me']:.3f} | "
-              f"{r['min_c']:.4f} | {100 * r['stopped_fraction']:.1f} | "
-              f"{1e3 * r['achieved']:.1f} |")
-    print(f"kinematic margin reaches 0 at {1e3 * res['margin_zero_speed']:.1f} mm/s; the gait "
-          f"starts holding the body at {1e3 * (res['failing_speed'] or np.nan):.0f} mm/s "
-          f"(thesis ≈ 80 mm/s)")
+              f"{r['min_c']:.4f} | {100 * r['all_six']:.0f} | "
+              f"{100 * r['stopped_fraction']:.1f} | {1e3 * r['achieved']:.1f} |")
+    mm = {k: (1e3 * res[k] if res[k] is not None else float("nan"))
+          for k in ("six_conditions_speed", "margin_zero_speed", "failing_speed")}
+    print(f"all six conditions hold up to {mm['six_conditions_speed']:.1f} mm/s (thesis ≈ 80); "
+          f"kinematic margin reaches 0 at {mm['margin_zero_speed']:.1f} mm/s; the gait starts "
+          f"holding the body at {mm['failing_speed']:.0f} mm/s")
     cycles = np.array([r["cycle"] for r in rows])
-    # Phases shorten with speed (Fig. 3.12a) while the gait holds the speed (25 → 35 mm/s);
-    # beyond, the body is held while transfers finish, so the cycle saturates near the
-    # transfer time: never longer than at 35 mm/s (+ one control period).
+    # Phases shorten with speed (Fig. 3.12a).
     assert cycles[0] > cycles[1] > cycles[2]
     assert np.all(cycles[3:] <= cycles[2] + 0.1)
     assert cycles[-1] < 0.8 * cycles[0]
-    # Low speeds are held exactly; above the limit the gait slows the body (3.8) instead of
-    # letting ME cross ME_min (assert_sane checked ME > ME_min whenever it moved).
+    # The nominal range is held: 25 mm/s exactly and never stopped, 25–50 mm/s within 5 %,
+    # with footholds meeting all six conditions after the first transfer.
     assert rows[0]["achieved"] == pytest.approx(0.025, rel=0.02)
     assert rows[0]["stopped_fraction"] == 0.0
-    assert rows[-1]["achieved"] < 0.6 * 0.10 and rows[-1]["stopped_fraction"] > 0.2
-    assert 0.025 < res["margin_zero_speed"] <= 0.10
+    for r in rows:
+        if r["speed"] <= 0.05 + 1e-9:
+            assert r["achieved"] >= 0.95 * r["speed"], r
+            assert r["all_six"] == 1.0, r
+    # The six conditions stop holding near the thesis's ~80 mm/s; above it the gait falls
+    # back (footholds.py) and holds the body when it must (3.8) instead of letting ME cross
+    # ME_min (assert_sane checked ME > ME_min whenever it moved).
+    assert res["six_conditions_speed"] is not None
+    assert 0.065 <= res["six_conditions_speed"] <= 0.09
+    assert rows[-1]["all_six"] == 0.0
+    assert rows[-1]["achieved"] < 0.99 * 0.10 and rows[-1]["stopped_fraction"] > 0.01
+    assert res["margin_zero_speed"] is not None and 0.025 < res["margin_zero_speed"] <= 0.10
     assert res["failing_speed"] is not None
 
 

@@ -6,17 +6,27 @@ import numpy as np
 import pytest
 
 from robot_server.gait import GaitParams, TerrainMap
+from robot_server.model import SILO6
 
 
 def test_params_defaults_are_the_thesis_ones() -> None:
     p = GaitParams().validate()
-    # SPEC §2 reference results: ME_min 50 mm, H_1 130 mm, H_3 200 mm, V 100/300/100 mm/s.
-    assert (p.me_min, p.lift_height, p.max_descent) == (0.05, 0.13, 0.20)
+    # SPEC §2 reference results: ME_min 50 mm, V 100/300/100 mm/s, and the heights
+    # H_1 = −130 mm, H_2 = −110 mm, H_3 = −200 mm of the body frame with the standing foot
+    # plane at −200 mm: a lift of 200 − 130 = 70 mm, a descent of at most 200 − 110 = 90 mm.
+    standing, h1, h2, h3 = -0.200, -0.130, -0.110, -0.200
+    assert p.me_min == 0.05
+    assert p.lift_height == pytest.approx(h1 - standing)
+    assert p.max_descent == pytest.approx(h2 - h3)
     assert (p.lift_speed, p.move_speed, p.descent_speed) == (0.10, 0.30, 0.10)
     assert (p.k_ev, p.n_candidates) == (0.01, 15)
-    # The typical transfer time must cover the worst transfer 1.3 + t_2 + 2.0 s (eq. 3.25).
-    assert p.t1 == pytest.approx(1.3) and p.t3 == pytest.approx(2.0)
-    assert p.transfer_time > p.t1 + p.t3
+    # Phase 2 ends H_3/2 above the estimated ground, above the uncertainty I_T (3.6.1).
+    assert p.max_descent / 2 > p.terrain_uncertainty
+    # The typical transfer time must cover the worst transfer 0.7 + t_2 + 0.9 s (eq. 3.25)
+    # with a phase-2 move of a whole stroke (2 × wv_half_x) at V_2.
+    assert p.t1 == pytest.approx(0.7) and p.t3 == pytest.approx(0.9)
+    stroke = 2 * SILO6().wv_half_x
+    assert p.transfer_time > p.t1 + stroke / p.move_speed + p.t3
 
 
 @pytest.mark.parametrize(

@@ -31,11 +31,11 @@ def test_straight_time_to_wall_is_travel_to_wall_over_speed(robot: SILO6) -> Non
             # ξ of eq. 3.15: travel opposite to the motion, divided by V_CH.
             xi = wv.travel_to_wall(p, -v / 0.05)
             assert time_to_wall(p, lo[leg], hi[leg], v, 0.0) == pytest.approx(xi / 0.05)
-    # Nominal stance walking forward at 0.05 m/s: ξ = 0.12 m, C = ξ − R_1 =
-    # 0.12 − 0.05·1.3 = 0.055 m (eq. 3.15).
+    # Nominal stance walking forward at 0.05 m/s: ξ = wv_half_x = 0.18 m, C = ξ − R_1 =
+    # 0.18 − 0.05·0.7 = 0.145 m (eq. 3.15).
     feet = robot.nominal_feet()
     kin = kinematic_time(feet[:, :2], lo, hi, np.array([0.05, 0.0]), 0.0, GaitParams())
-    assert 0.05 * kin == pytest.approx(np.full(6, 0.055))
+    assert 0.05 * kin == pytest.approx(np.full(6, 0.145))
 
 
 def test_rotating_time_to_wall_matches_stepping(robot: SILO6) -> None:
@@ -69,5 +69,20 @@ def test_transfer_magnitudes() -> None:
     # t_2 = max(horizontal / V_2, vertical / V_1): 0.3 m at 0.3 m/s → 1 s.
     assert phase2_time(np.array([0.0, 0.0, -0.18]), np.array([0.3, 0.0, -0.2]), p) == \
         pytest.approx(1.0)
-    # R = V (H_1/V_1 + t_T2 + H_3/V_3) = 0.05 (1.3 + 0.5 + 2.0) = 0.19 m (eq. 3.14).
-    assert transfer_travel(0.05, 0.5, p) == pytest.approx(0.19)
+    # R = V (H_1/V_1 + t_T2 + H_3/V_3) = 0.05 (0.7 + 0.5 + 0.9) = 0.105 m (eq. 3.14).
+    assert transfer_travel(0.05, 0.5, p) == pytest.approx(0.105)
+
+
+def test_residual_yaw_rate_of_a_tracker_is_a_straight_walk(robot: SILO6) -> None:
+    """A tracker on its line commands yaw rates of ~1e-8 rad/s: a turn of thousands of km
+    radius. Its kinematic travel must be that of the straight walk (regression: the circle
+    formulas and their outward probe called every foot 'at the wall' and stalled the gait)."""
+    lo, hi, _, _ = work_volume_bounds(robot)
+    feet = robot.nominal_feet()[:, :2]
+    v = np.array([0.05, 1e-7])
+    straight = time_to_wall(feet, lo, hi, v, 0.0)
+    for w in (1e-8, -2e-8, 1e-6, 2e-5):
+        t = time_to_wall(feet, lo, hi, v, w)
+        # 0.18 m to the rear wall at 0.05 m/s = 3.6 s; the arc changes it by < 0.1 s here.
+        assert straight == pytest.approx(np.full(6, 3.6), abs=1e-4)
+        assert t == pytest.approx(straight, abs=0.1), w

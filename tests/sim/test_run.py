@@ -65,7 +65,11 @@ def test_every_contract_file_with_its_columns(two_runs: tuple[Path, Path, dict])
                 "coverage_fraction", "mines_found", "mines_total", "sim_time_s", "wall_time_s",
                 "real_time_factor", "stop_reasons", "not_yet_used"):
         assert key in s
-    assert s["mines_total"] == 1 and s["mines_found"] is None and "mines" in s["not_yet_used"]
+    # The mine lies 0.9 m beside the path, out of the sweep's reach (half width 0.58 +
+    # footprint 0.075 m): detection runs, finds nothing, and every foot lands on swept ground.
+    assert s["mines_total"] == 1 and s["mines_found"] == 0 and s["not_yet_used"] == []
+    assert s["touchdowns_outside_swept"] == 0 and s["mine_touchdowns"] == 0
+    assert s["footholds"] > 0
     assert s["localization_error_max_m"] == 0.0  # localization: truth
     assert s["sim_time_s"] == pytest.approx(0.1 * len(traj))
     for png in s["plots"]:
@@ -102,7 +106,8 @@ def test_cli_run_writes_the_files(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "sim", "run", str(p), "--out", str(tmp_path / "o"),
                         "--no-plots"], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "not yet used: mines" in r.stdout
+    assert "not yet used" not in r.stdout
+    assert "detection: 0 alarms, mines found 0/1" in r.stdout
     for name in ("trajectory.csv", "footholds.csv", "alarms.csv", "summary.json"):
         assert (tmp_path / "o" / name).exists()
 

@@ -21,10 +21,6 @@ from robot_server.tracking import TrackingParams
 from sim.scenario import load_scenario
 
 CONVERGED_M = 0.002
-GAIT_STALL = (
-    "FreeGait (work in progress) stalls for good with 'kinematic travel exhausted' / 'no triple "
-    "meets all conditions' when crabbing starts after a spin or the crab angle is ~90°"
-)
 
 
 def travelled(r: Run, k0: int) -> np.ndarray:
@@ -60,8 +56,7 @@ def case2() -> Run:
 
 @pytest.mark.parametrize(
     "t_kick",
-    [30.0, 60.0, 90.0,
-     pytest.param(120.0, marks=pytest.mark.xfail(strict=True, reason=GAIT_STALL))],
+    [30.0, 60.0, 90.0, 120.0],
 )
 def test_case2_heading_kicks_recovered(case2: Run, t_kick: float) -> None:
     r, deg = case2, HEADING_KICKS[t_kick]
@@ -120,7 +115,6 @@ def test_case4_forbidden_zones_change_footholds_not_the_body_track(case4: dict[s
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=GAIT_STALL)
 def test_case4_coverage_mission_completes(case4: dict[str, Run]) -> None:
     r = case4["ch7_case4a"]
     assert r.done_t is not None
@@ -129,7 +123,6 @@ def test_case4_coverage_mission_completes(case4: dict[str, Run]) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=GAIT_STALL)
 def test_crab_connectors_vs_spin_turn_spin_on_exp4_pattern(case4: dict[str, Run]) -> None:
     spin = case4["ch7_case4a"]
     crab = fly("ch7_case4a", TrackingParams(connector_mode="crab"))

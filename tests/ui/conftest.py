@@ -4,6 +4,7 @@ by playwright (ENVIRONMENT.md: never ``playwright install``)."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -22,6 +23,7 @@ import pytest
 from operator_ui.app import Station, StationParams
 from protocol import messages as m
 from protocol.session import SessionOptions
+from sim.system import ROBOT_SPACING_M, offset_start
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "scenarios" / "station_demo.json"
@@ -113,8 +115,11 @@ def shared_system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
     )
     system = System(station, {}, endpoint, workdir)
     try:
-        for rid in ROBOTS:
-            system.robots[rid] = start_robot(rid, endpoint, workdir)
+        base = json.loads(SCENARIO.read_text())
+        for i, rid in enumerate(ROBOTS):
+            scenario = workdir / f"scenario-{rid}.json"
+            scenario.write_text(json.dumps(offset_start(base, ROBOT_SPACING_M * i)))
+            system.robots[rid] = start_robot(rid, endpoint, workdir, scenario)
         for rid in ROBOTS:
             wait_for(lambda r=rid: system.state(r) is not None, 60,
                      f"telemetry of {rid} (log: {(workdir / f'{rid}.log').read_text()[-500:]})")
@@ -159,7 +164,7 @@ def playwright_driver() -> Iterator[object]:
 @pytest.fixture
 def open_page(playwright_driver: object) -> Iterator[Callable[[str], object]]:
     """``open_page(url)`` → a playwright Page in a fresh Chromium profile, connected to the
-    station (waited for "Connected", software-WebGL notice closed)."""
+    station (its E-STOP button shown, software-WebGL notice closed)."""
     contexts: list[object] = []
     dirs: list[str] = []
 
@@ -174,8 +179,9 @@ def open_page(playwright_driver: object) -> Iterator[Callable[[str], object]]:
         page = ctx.new_page()
         page.set_default_timeout(20_000)
         page.goto(url)
-        page.get_by_text("Connected").first.wait_for(timeout=40_000)
-        page.get_by_role("button", name="E-STOP", exact=True).wait_for()
+        # The panel's own controls arrive over the websocket: seeing them means connected
+        # (viser shows "Connected" only while the server label is empty; ours is "DYLEMA").
+        page.get_by_role("button", name="E-STOP", exact=True).wait_for(timeout=60_000)
         close_notice(page)
         return page
 

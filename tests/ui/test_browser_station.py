@@ -27,7 +27,7 @@ FIELD = [(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)]
 def save_shot(page: object, tmp_path: Path, name: str) -> bytes:
     png = page.screenshot()  # type: ignore[attr-defined]
     (tmp_path / name).write_bytes(png)
-    if os.environ.get("DYLEMA_UPDATE_SCREENSHOTS") == "1":
+    if name.startswith("ui_") and os.environ.get("DYLEMA_UPDATE_SCREENSHOTS") == "1":
         shutil.copy(tmp_path / name, REPO / "docs" / "img" / name)
     return png
 
@@ -45,6 +45,8 @@ def the_client(station: object) -> object:
 
 
 def type_field(page: object, name: str) -> None:
+    page.get_by_role("button", name="New field").click()  # type: ignore[attr-defined]
+    page.get_by_text("Boundary (0)").wait_for()  # type: ignore[attr-defined]
     fill(page, "Name", name)
     fill(page, "Country", "Spain")
     fill(page, "Region", "Madrid")
@@ -108,14 +110,21 @@ def test_new_user_path_end_to_end(system, open_page, tmp_path: Path) -> None:
                        atol=2)
     a, b = project(client.camera, np.array([[p0.x, p0.y, 0.0], [p1.x, p1.y, 0.0]]))
     scale = np.linalg.norm(project(client.camera, np.array([[p0.x + 1.0, p0.y, 0.0]]))[0] - a)
-    # Pixels changed near the robot's start or end position or the track between them
-    # (body, legs, 2-σ ellipse, swept area, footholds): within the robot's size (~1 m).
+    px = np.column_stack([xs, ys])
+    # Distance of each changed pixel to the walking robot's track (start → end) ...
     ab = b - a
-    tpar = np.clip(((np.column_stack([xs, ys]) - a) @ ab) / max(ab @ ab, 1e-9), 0, 1)
-    dist = np.linalg.norm(np.column_stack([xs, ys]) - (a + tpar[:, None] * ab), axis=1)
+    tpar = np.clip(((px - a) @ ab) / max(ab @ ab, 1e-9), 0, 1)
+    dist = np.linalg.norm(px - (a + tpar[:, None] * ab), axis=1)
+    # ... or to the other robot, standing still (its estimate and ellipse jitter a little).
+    q = system.state("silo6-2").pose
+    other = project(client.camera, np.array([[q.x, q.y, 0.0]]))[0]
+    dist = np.minimum(dist, np.linalg.norm(px - other, axis=1))
+    # Changes are where the robots are (body, legs, 2-σ ellipse, footholds: within ~1 m) ...
     assert np.mean(dist < 1.0 * scale) > 0.9, (
-        f"changed pixels away from the robot: median distance {np.median(dist):.0f} px, "
+        f"changed pixels away from the robots: median distance {np.median(dist):.0f} px, "
         f"robot scale {scale:.0f} px/m")
+    # ... and the walking robot's new place has changed a lot.
+    assert np.sum(np.linalg.norm(px - b, axis=1) < 0.5 * scale) > 200
 
     # 4. Pause: the banner says so and why.
     page.get_by_role("button", name="Pause").click()
@@ -153,9 +162,9 @@ def test_closing_the_page_while_driving_stops_the_robot(system, open_page) -> No
     page.get_by_label("Hold to drive").check()
     wait_for(lambda: system.safety(rid) == "teleop" and system.state(rid).body_speed > 0, 15,
              "the robot to drive")
-    # Robot clock ↔ station clock, from the latest sample (robot runs at rate 1).
+    # Robot safety clock (``uptime``, wall seconds) ↔ station clock, from the latest sample.
     view = st.fleet.robots[rid]
-    offset = view.rx_time - view.state.t
+    offset = view.rx_time - view.state.uptime
     page.context.close()
     t_closed_robot = time.monotonic() - offset
     wait_for(lambda: system.safety(rid) != "teleop", 5, "the robot to stop driving")
@@ -233,7 +242,8 @@ def test_alarm_review_and_export(system, open_page, tmp_path: Path) -> None:
     st.db.run(lambda s: s.add_mission("m-alarm-test", robot_id=rid, kind="path",
                                       field="Alarm field"))
     base = st.db.run(lambda s: s.last_seq(rid)) + 1000
-    alarms = [pm.Alarm(id=f"{rid}-{base + i}", seq=base + i, t=100.0 + i, robot_id=rid,
+    t0 = time.time()
+    alarms = [pm.Alarm(id=f"{rid}-{base + i}", seq=base + i, t=t0 + i, robot_id=rid,
                        mission_id="m-alarm-test", x=1.1 + i, y=0.45, sigma_m=0.02,
                        signal=2.0, fix_quality=4, hdop=0.9,
                        datum=pm.Datum(epsg=32630, easting=459059.70, northing=4462629.82))
