@@ -42,9 +42,11 @@ def problem(n: int, speed: float = 0.025) -> SearchInput:
     feet = robot.nominal_feet()
     p1 = feet[legs].copy()
     p1[:, :2] = ground_flow(p1[:, :2], v, 0.0, p.t1)
-    p1[:, 2] = -0.181
+    # Lifted by H_1 from the standing plane; phase 2 ends H_3/2 above flat ground.
+    p1[:, 2] = -robot.standing_height + p.lift_height
     cands = tuple(np.column_stack([candidate_footholds(robot, leg, 0.0, n),
-                                   np.full(n, -0.20)]) for leg in legs)
+                                   np.full(n, -robot.standing_height + p.max_descent / 2)])
+                  for leg in legs)
     kin_s = kinematic_time(feet[sup, :2], lo[sup], hi[sup], v, 0.0, p)
     return SearchInput(cands, p1, np.zeros(3, bool), lo[legs], hi[legs], v, 0.0,
                        speed * float(kin_s.min()))

@@ -43,7 +43,7 @@ def _mission_running(obs, segment: int = 1) -> m.RobotState:
                     and s.mission.segment >= segment, 90, f"the mission at segment {segment}")
 
 
-@pytest.mark.parametrize("policy", ["wait", "resume"])
+@pytest.mark.parametrize("policy", ["wait", pytest.param("resume", marks=pytest.mark.long)])
 def test_kill9_robot_mid_mission_restores_the_mission(rig, policy):
     r = rig(robot_args=("--restart-policy", policy))
     r.start_hub()

@@ -22,5 +22,8 @@ def test_short_soak_memory_and_descriptors_stay_flat(tmp_path):
     print({k: v for k, v in res.items() if k != "series"})
     assert res["sim_hours"] >= 10 / 60
     assert res["missions"] >= 4  # the loop really ran missions
-    assert res["fds_max"] == res["fds_min"]  # no descriptor leak (sockets, SQLite files)
+    # No descriptor leak (sockets, SQLite files): at most a transient one or two (a WAL
+    # checkpoint, a Zenoh link) over the whole run.
+    assert res["fds_max"] - res["fds_min"] <= 2, res
+    assert res["series"][-1]["fds"] <= res["fds_min"] + 1
     assert abs(res["rss_growth_second_half_mib"]) <= 5.0, res

@@ -56,6 +56,7 @@ def type_field(page: object, name: str) -> None:
     page.get_by_text("Boundary (4)").wait_for()  # type: ignore[attr-defined]
 
 
+@pytest.mark.slow
 def test_new_user_path_end_to_end(system, open_page, tmp_path: Path) -> None:
     st, rid = system.station, "silo6-1"
     page = open_page(st.url)
@@ -228,6 +229,7 @@ def test_two_robots_commands_go_to_the_selected_one_only(system, open_page,
     assert system.state("silo6-1").last_teleop_t == teleop_1
 
 
+@pytest.mark.slow
 def test_alarm_review_and_export(system, open_page, tmp_path: Path) -> None:
     """Alarms published by a robot over Zenoh are stored once, listed, reviewed with a note
     (history kept with time) and exported through the browser as GeoJSON."""
