@@ -24,9 +24,10 @@ radius object radius + k σ at the estimated position.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.optimize import least_squares
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,16 @@ class AlarmParams:
     - ``fit_support`` in (0, 1): samples above this fraction of a peak's value enter its
       dipole fit (lower: more samples, more contamination by neighbours);
       ``residual_fraction`` >= 0: a further peak must exceed this fraction of the signal the
-      objects already found explain at that sample.
+      objects already found explain at that sample (``peel_peaks``; the joint fit takes
+      every residual maximum as a candidate and tests it instead).
+    - Joint fit (``resolve_objects``): ``coil_radius_m`` R_c [m] > 0, the response shape of
+      eq. D-1 (a detector calibration, not a property of the objects);
+      ``nominal_head_height_m`` [m] > 0 the head height assumed when the IR reading is not
+      given, and the height at which an object's peak must reach τ; ``noise_sigma`` > 0 the
+      signal noise σ_n [detector units]; ``height_sigma_m`` >= 0 the IR height sensor's
+      error [m]; ``max_depth_m`` > 0 the deepest object fitted [m]; ``max_objects`` >= 1
+      candidates per cluster; ``min_delta_chi2`` > 0 the rise of χ² (in units of the reduced
+      χ²) without an object below which its neighbours explain its samples.
     """
 
     threshold: float = 1.0
@@ -70,6 +80,13 @@ class AlarmParams:
     arm_sigma_m: float = 0.002
     fit_support: float = 0.2
     residual_fraction: float = 0.3
+    coil_radius_m: float = 0.08
+    nominal_head_height_m: float = 0.05
+    noise_sigma: float = 0.15
+    height_sigma_m: float = 0.002
+    max_depth_m: float = 0.3
+    max_objects: int = 8
+    min_delta_chi2: float = 50.0
 
     def validate(self) -> None:
         """Raise ValueError naming the first parameter out of bounds."""
@@ -81,15 +98,19 @@ class AlarmParams:
         if not 0 < self.fit_support < 1:
             raise ValueError(f"fit_support must be in (0, 1), got {self.fit_support}")
         for name in ("link_radius_m", "close_after_s", "peak_radius_m", "separation_m",
-                     "object_radius_m"):
+                     "object_radius_m", "coil_radius_m", "nominal_head_height_m",
+                     "noise_sigma", "max_depth_m", "min_delta_chi2"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("duplicate_radius_m", "k_sigma", "safety_margin_m",
-                     "provisional_margin_m", "pinpoint_sigma_m", "arm_sigma_m"):
+                     "provisional_margin_m", "pinpoint_sigma_m", "arm_sigma_m",
+                     "height_sigma_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.min_hits < 1:
             raise ValueError(f"min_hits must be >= 1, got {self.min_hits}")
+        if self.max_objects < 1:
+            raise ValueError(f"max_objects must be >= 1, got {self.max_objects}")
 
 
 @dataclass(frozen=True)
@@ -137,6 +158,7 @@ class _Cluster:
     t: list[float] = field(default_factory=list)
     xy: list[tuple[float, float]] = field(default_factory=list)
     s: list[float] = field(default_factory=list)
+    h: list[float] = field(default_factory=list)
     cov: list[np.ndarray] = field(default_factory=list)
     fix: list[tuple[int, float | None]] = field(default_factory=list)
     hits: int = 0
@@ -148,7 +170,7 @@ class _Cluster:
     fresh: bool = False
 
     def absorb(self, other: _Cluster) -> None:
-        for name in ("t", "xy", "s", "cov", "fix", "edge", "zones_at", "zones"):
+        for name in ("t", "xy", "s", "h", "cov", "fix", "edge", "zones_at", "zones"):
             getattr(self, name).extend(getattr(other, name))
         self.hits += other.hits
         self.t_last = max(self.t_last, other.t_last)
@@ -171,6 +193,15 @@ def sigma_radius(cov_xy: np.ndarray) -> float:
     a, b, d = float(cov_xy[0, 0]), float(cov_xy[0, 1]), float(cov_xy[1, 1])
     lam = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b * b)
     return float(np.sqrt(max(lam, 0.0)))
+
+
+def pinpoint_covariance(fit_cov: np.ndarray, floor_m: float) -> np.ndarray:
+    """(2, 2) [m²] uncertainty of an object's position relative to the head track: the joint
+    fit's covariance with its eigenvalues floored at ``floor_m``² (the response law is a
+    model: below that its statistical precision would overstate the accuracy)."""
+    lam, vec = np.linalg.eigh(0.5 * (fit_cov + fit_cov.T))
+    lam = np.maximum(lam, floor_m**2)
+    return (vec * lam) @ vec.T
 
 
 @dataclass(frozen=True)
@@ -312,6 +343,221 @@ def peel_peaks(
     return [(i, pos, f is not None) for i, pos, f, _ in objs], resid
 
 
+@dataclass(frozen=True)
+class ObjectFit:
+    """Point targets fitted jointly to a cluster's samples (eq. D-1 with unknown metal and
+    depth, ``joint_fit``): ``pos`` (K, 2) [m], ``amp`` (K,) the signal a head at the object's
+    depth-free centre would read (k_s · m), ``depth`` (K,) [m] below the ground, ``cov``
+    (K, 2, 2) [m²] position covariance of the fit, ``chi2`` weighted residual sum and ``dof``
+    its degrees of freedom; ``model`` (n,) the fitted signal at the samples."""
+
+    pos: np.ndarray
+    amp: np.ndarray
+    depth: np.ndarray
+    cov: np.ndarray
+    chi2: float
+    dof: int
+    model: np.ndarray
+
+    def object_signal(self, k: int, xy: np.ndarray, h: np.ndarray,
+                      coil_radius_m: float) -> np.ndarray:
+        """Signal (n,) object ``k`` alone gives at heads ``xy`` (n, 2) [m], height ``h``
+        (n,) [m]."""
+        return _response(xy, h, self.pos[k:k + 1], self.amp[k:k + 1],
+                         self.depth[k:k + 1], coil_radius_m)[0]
+
+
+def _response(xy: np.ndarray, h: np.ndarray, pos: np.ndarray, amp: np.ndarray,
+              depth: np.ndarray, rc: float) -> np.ndarray:
+    """(K, n) signals of K point targets at n heads: A / (1 + ((h + d)² + ρ²)/R_c²)³."""
+    dz = h[None, :] + depth[:, None]
+    rho2 = np.sum((xy[None, :, :] - pos[:, None, :]) ** 2, axis=-1)
+    q = 1.0 + (dz * dz + rho2) / rc**2
+    return amp[:, None] / (q * q * q)
+
+
+def sample_sigma(xy: np.ndarray, h: np.ndarray, model_pos: np.ndarray, amp: np.ndarray,
+                 depth: np.ndarray, pos_sigma: np.ndarray, params: AlarmParams
+                 ) -> np.ndarray:
+    """(n,) standard deviation of each sample about the model: the signal noise σ_n and the
+    model's slope times the head position error (EKF + arm, ``pos_sigma`` (n,) [m] per axis)
+    and the IR height error: σ² = σ_n² + σ_p² |∇_p s|² + σ_h² (∂s/∂h)²."""
+    rc = params.coil_radius_m
+    dz = h[None, :] + depth[:, None]
+    d = xy[None, :, :] - model_pos[:, None, :]
+    q = 1.0 + (dz * dz + np.sum(d * d, axis=-1)) / rc**2
+    s = amp[:, None] / (q * q * q)
+    g = -6.0 * s / (rc**2 * q)                    # ∂s/∂(ρ²)·2 / 2 per unit offset
+    grad = np.sum(g[:, :, None] * d, axis=0)      # (n, 2)
+    dh = np.sum(g * dz, axis=0)
+    return np.sqrt(params.noise_sigma**2 + pos_sigma**2 * np.sum(grad * grad, axis=1)
+                   + (params.height_sigma_m * dh) ** 2)
+
+
+def joint_fit(xy: np.ndarray, h: np.ndarray, s: np.ndarray, sd: np.ndarray,
+              pos0: np.ndarray, amp0: np.ndarray, depth0: np.ndarray,
+              params: AlarmParams) -> ObjectFit | None:
+    """Least-squares fit of K point targets at once to samples ``xy`` (n, 2) [m], measured
+    head heights ``h`` (n,) [m], signals ``s`` (n,) with standard deviations ``sd`` (n,):
+
+        s_i = Σ_k A_k / (1 + ((h_i + d_k)² + |p_i − c_k|²)/R_c²)³          (eq. D-1)
+
+    with unknown centres c_k (within ``peak_radius_m`` of ``pos0``), amplitudes A_k (the
+    metal mass times the detector gain) and depths d_k ∈ [0, ``max_depth_m``]; only the
+    response *shape* (the coil radius R_c) is known to the robot. Signals add, so a weak
+    object next to a strong one is located with the strong one's tail modelled, not
+    subtracted after a separate fit. Position covariance from the Gauss-Newton normal matrix,
+    scaled by the reduced χ² when above 1. None when the solver fails."""
+    rc = params.coil_radius_m
+    k = len(pos0)
+    if k == 0 or len(s) < 4 * k + 1:
+        return None
+    w = 1.0 / sd
+    x0 = np.column_stack([pos0, np.log(np.maximum(amp0, 1e-3)),
+                          np.clip(depth0, 0.0, params.max_depth_m)]).reshape(-1)
+    r = params.peak_radius_m
+    lo = np.column_stack([pos0 - r, np.full(k, -7.0), np.zeros(k)]).reshape(-1)
+    hi = np.column_stack([pos0 + r, np.full(k, 14.0), np.full(k, params.max_depth_m)]
+                         ).reshape(-1)
+    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+
+    def unpack(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v = v.reshape(k, 4)
+        return v[:, :2], np.exp(v[:, 2]), v[:, 3]
+
+    def resid(v: np.ndarray) -> np.ndarray:
+        pos, amp, dep = unpack(v)
+        return (_response(xy, h, pos, amp, dep, rc).sum(axis=0) - s) * w
+
+    def jac(v: np.ndarray) -> np.ndarray:
+        pos, amp, dep = unpack(v)
+        dz = h[None, :] + dep[:, None]
+        d = xy[None, :, :] - pos[:, None, :]
+        q = 1.0 + (dz * dz + np.sum(d * d, axis=-1)) / rc**2
+        sk = amp[:, None] / (q * q * q)
+        g = 6.0 * sk / (rc**2 * q)
+        J = np.empty((len(s), k, 4))
+        J[:, :, 0] = (g * d[:, :, 0]).T
+        J[:, :, 1] = (g * d[:, :, 1]).T
+        J[:, :, 2] = sk.T
+        J[:, :, 3] = (-g * dz).T
+        return J.reshape(len(s), 4 * k) * w[:, None]
+
+    try:
+        sol = least_squares(resid, x0, jac=jac, bounds=(lo, hi), method="trf",
+                            x_scale="jac", max_nfev=60)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    pos, amp, dep = unpack(sol.x)
+    chi2 = float(sol.fun @ sol.fun)
+    dof = max(len(s) - 4 * k, 1)
+    J = sol.jac
+    try:
+        cov = np.linalg.pinv(J.T @ J) * max(1.0, chi2 / dof)
+    except np.linalg.LinAlgError:
+        return None
+    cxy = np.stack([cov[4 * j:4 * j + 2, 4 * j:4 * j + 2] for j in range(k)])
+    model = _response(xy, h, pos, amp, dep, rc).sum(axis=0)
+    return ObjectFit(pos, amp, dep, cxy, chi2, dof, model)
+
+
+def _initial_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, params: AlarmParams
+                     ) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate objects for ``joint_fit`` from ``peel_peaks`` (every residual maximum ≥ τ,
+    even those a neighbour could explain: the model test decides): peak sample indices,
+    positions (K, 2), amplitudes and depths (from the linearised fit where it converged)."""
+    cand = replace(params, residual_fraction=0.0)
+    peaks, _ = peel_peaks(xy, s, cand)
+    rc = params.coil_radius_m
+    h0 = float(np.median(h))
+    idx, pos, amp, dep = [], [], [], []
+    for i, p, _ in peaks[:params.max_objects]:
+        idx.append(i)
+        pos.append(p)
+        # A point target 0.02 m deep (typical) reading s[i] at the peak sample.
+        d = 0.02
+        rho2 = float(np.sum((xy[i] - p) ** 2))
+        q = 1.0 + ((h0 + d) ** 2 + rho2) / rc**2
+        amp.append(max(float(s[i]), params.threshold) * q**3)
+        dep.append(d)
+    return idx, np.asarray(pos).reshape(-1, 2), np.asarray(amp), np.asarray(dep)
+
+
+def resolve_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, pos_sigma: np.ndarray,
+                    params: AlarmParams) -> tuple[list[tuple[int, np.ndarray, np.ndarray]],
+                                                  np.ndarray]:
+    """Objects of a closed cluster by a joint multi-object fit with a model-based test.
+
+    Candidates come from ``peel_peaks``; all are fitted together (``joint_fit``) with each
+    sample weighted by its modelled spread (``sample_sigma``: signal noise plus the slope of
+    the response times the head position error). Then, weakest first, an object is dropped
+    when the fit without it is not significantly worse — its χ² rise, in units of the full
+    fit's reduced χ², below ``min_delta_chi2`` — i.e. when the residual of its neighbours
+    explains its samples; and an object whose own peak (head at the nominal height straight
+    above it) is below τ is no alarm. Returns (peak sample index, position (2,), fit
+    covariance (2, 2) [m²]) per object, strongest first, and the residual signal (n,).
+    Falls back to ``peel_peaks`` (covariance 0) when the joint fit fails."""
+    idx, pos, amp, dep = _initial_objects(xy, h, s, params)
+    if not idx:
+        return [], s.astype(float).copy()
+
+    def fit(sel: list[int], pos_, amp_, dep_, sd_=None) -> ObjectFit | None:
+        sd_ = (sample_sigma(xy, h, pos_[sel], amp_[sel], dep_[sel], pos_sigma, params)
+               if sd_ is None else sd_)
+        f = joint_fit(xy, h, s, sd_, pos_[sel], amp_[sel], dep_[sel], params)
+        if f is None:
+            return None
+        # Reweight with the fitted model (the slope term depends on where the objects are).
+        sd_ = sample_sigma(xy, h, f.pos, f.amp, f.depth, pos_sigma, params)
+        return joint_fit(xy, h, s, sd_, f.pos, f.amp, f.depth, params), sd_
+
+    keep = list(range(len(idx)))
+    res = fit(keep, pos, amp, dep)
+    if res is None or res[0] is None:
+        peaks, resid = peel_peaks(xy, s, params)
+        return [(i, p, np.zeros((2, 2))) for i, p, _ in peaks], resid
+    full, sd = res
+    h_nom = params.nominal_head_height_m
+    rc = params.coil_radius_m
+    while True:
+        pos, amp, dep = full.pos.copy(), full.amp.copy(), full.depth.copy()
+        peak = amp / (1.0 + (h_nom + dep) ** 2 / rc**2) ** 3
+        scale = max(1.0, full.chi2 / full.dof)
+        order = np.argsort(peak)
+        dropped = False
+        for j in order:
+            if len(keep) == 1 and peak[j] >= params.threshold:
+                break
+            rest = [m for m in range(len(keep)) if m != j]
+            if not rest:
+                keep = []
+                dropped = True
+                break
+            if peak[j] >= params.threshold:
+                sub = joint_fit(xy, h, s, sd, pos[rest], amp[rest], dep[rest], params)
+                if sub is not None and (sub.chi2 - full.chi2) / scale >= params.min_delta_chi2:
+                    continue
+            keep = [keep[m] for m in rest]
+            res = fit(list(range(len(rest))), pos[rest], amp[rest], dep[rest])
+            if res is None or res[0] is None:
+                keep = []
+            else:
+                full, sd = res
+            dropped = True
+            break
+        if not dropped or not keep:
+            break
+    if not keep:
+        return [], s.astype(float).copy()
+    out = []
+    for m in range(len(keep)):
+        own = full.object_signal(m, xy, h, rc)
+        i = int(np.argmax(own))
+        out.append((i, full.pos[m].copy(), full.cov[m], float(own[i])))
+    out.sort(key=lambda o: -o[3])
+    return [(i, p, c) for i, p, c, _ in out], s - full.model
+
+
 class AlarmMerger:
     """Turns detector samples into alarms, one ``feed`` per control tick; no I/O.
 
@@ -352,6 +598,7 @@ class AlarmMerger:
         hdop: float | None = None,
         at_edge: np.ndarray | None = None,
         now: float | None = None,
+        head_height: np.ndarray | None = None,
     ) -> MergeResult:
         """Process one tick's samples: ``t`` (K,) [s], ``head_xy`` (K, 2) [m, world frame,
         estimated], ``signal`` (K,), ``head_cov`` (2, 2) [m²] head position covariance this
@@ -362,7 +609,9 @@ class AlarmMerger:
         extent — coverage lanes must overlap so that the neighbouring lane's passes reach
         over it (lane spacing ≤ 2 × (``SweepParams.half_width_m`` − ``edge_m``) − 0.1 m). Its
         forbidden zones stay. ``now`` [s] the tick's time for closing clusters (default: the
-        last sample's; give it when a tick has no samples, e.g. the arm idles)."""
+        last sample's; give it when a tick has no samples, e.g. the arm idles);
+        ``head_height`` (K,) [m] the head's IR height readings (``DetectorSamples``; default
+        ``nominal_head_height_m``), used by the joint fit."""
         p = self.params
         t = np.asarray(t, dtype=float).reshape(-1)
         xy = np.asarray(head_xy, dtype=float).reshape(-1, 2)
@@ -370,6 +619,8 @@ class AlarmMerger:
         zones: list[ForbiddenZone] = []
         cov = np.asarray(head_cov, dtype=float)
         at_edge = np.zeros(len(s), bool) if at_edge is None else np.asarray(at_edge, bool)
+        hh = (np.full(len(s), p.nominal_head_height_m) if head_height is None
+              else np.asarray(head_height, dtype=float).reshape(-1))
         for i in np.flatnonzero(s >= p.low_threshold):
             pt = xy[i]
             linked = [c for c in self._open
@@ -387,6 +638,7 @@ class AlarmMerger:
             joined.t.append(float(t[i]))
             joined.xy.append((float(pt[0]), float(pt[1])))
             joined.s.append(float(s[i]))
+            joined.h.append(float(hh[i]))
             joined.cov.append(cov)
             joined.fix.append((fix_quality, hdop))
             joined.edge.append(bool(at_edge[i]))
@@ -477,11 +729,13 @@ class AlarmMerger:
             xy = np.asarray(c.xy)
             s = np.asarray(c.s)
             edge = np.asarray(c.edge)
-            peaks, resid = peel_peaks(xy, s, p)
+            covs = np.asarray(c.cov)
+            pos_sigma = np.sqrt(0.5 * np.trace(covs, axis1=1, axis2=2))
+            peaks, resid = resolve_objects(xy, np.asarray(c.h), s, pos_sigma, p)
             kept_at = [pos for i, pos, _ in peaks if edge[i]]
             located = [pos for i, pos, _ in peaks if not edge[i]]
             c.withdrawn = self._explained_zones(c, xy, s, resid, located, kept_at)
-            for i, pos, _fitted in peaks:
+            for i, pos, fit_cov in peaks:
                 if edge[i]:
                     self.edge_dropped += 1
                     continue
@@ -489,7 +743,7 @@ class AlarmMerger:
                        for ax, ay in self._alarm_xy):
                     self.repeats += 1
                     continue
-                cov = c.cov[i] + p.pinpoint_sigma_m**2 * np.eye(2)
+                cov = c.cov[i] + pinpoint_covariance(fit_cov, p.pinpoint_sigma_m)
                 sigma = sigma_radius(cov)
                 seq = self.next_seq
                 self.next_seq += 1

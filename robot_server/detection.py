@@ -115,7 +115,8 @@ class DetectionPipeline:
                 result = self.unit.process(tick, np.zeros(0), cov, fix_quality, hdop)
             elif isinstance(samples, DetectorSamples) and _same_path(tick, samples):
                 result = self.unit.process(tick, np.asarray(samples.signal, float), cov,
-                                           fix_quality, hdop)
+                                           fix_quality, hdop,
+                                           np.asarray(samples.head_height, float))
                 n = len(samples.t)
             else:
                 self.dropped_ticks += 1

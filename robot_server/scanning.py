@@ -484,16 +484,18 @@ class ScanningUnit:
         return self.arm_sweep.step(t, dt, pose)
 
     def process(self, tick: SweepTick, signals: np.ndarray, pose_cov: np.ndarray,
-                fix_quality: int = 0, hdop: float | None = None) -> MergeResult:
+                fix_quality: int = 0, hdop: float | None = None,
+                head_height: np.ndarray | None = None) -> MergeResult:
         """Swept ground, alarms and forbidden zones from this tick's readings.
 
         ``signals`` (K,) detector readings at ``tick``'s samples; ``pose_cov`` (3, 3) EKF
-        covariance of (x, y, yaw) [m², rad²]."""
+        covariance of (x, y, yaw) [m², rad²]; ``head_height`` (K,) [m] the head's IR height
+        readings (``DetectorSamples.head_height``; None: the nominal height)."""
         mid = tick.head_body[len(tick.head_body) // 2, :2] if len(tick.t) else np.zeros(2)
         cov = head_world_covariance(pose_cov, self._pose.yaw, mid,
                                     self.merger.params.arm_sigma_m)
         result = self.merger.feed(tick.t, tick.head_world, signals, cov, fix_quality, hdop,
-                                  tick.at_edge, now=tick.t_tick)
+                                  tick.at_edge, now=tick.t_tick, head_height=head_height)
         polys = self.swept_polygons(tick)
         if self.terrain is not None:
             # Zones first: a foothold search between the two calls must not see the new

@@ -49,8 +49,8 @@ def _mission(seed: int):
             est = BodyPose(x + rng.normal(0, 0.005), y + rng.normal(0, 0.005),
                            yaw=yaw + rng.normal(0, np.radians(0.1)))
             tick = unit.sweep(t, dt, est)
-            sig, _ = det.sense(truth.to_world(tick.head_body)[:, :2])
-            res = unit.process(tick, sig, cov, 4, 0.8)
+            sig, h = det.sense(truth.to_world(tick.head_body)[:, :2])
+            res = unit.process(tick, sig, cov, 4, 0.8, h)
             alarms += res.alarms
             # Closing the loop: every mine inside the reach of the feet is already
             # forbidden (inside a safety disc) or the ground under it is unswept.

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.faults
 def test_short_soak_memory_and_descriptors_stay_flat(tmp_path):
     res = soak.run(sim_hours=10 / 60, rate=50.0, sample_s=1.0, workdir=tmp_path)
     print({k: v for k, v in res.items() if k != "series"})
-    assert res["sim_hours"] >= 10 / 60
+    assert res["sim_hours"] >= 0.9 * 10 / 60  # (the last sample precedes the end)
     assert res["missions"] >= 4  # the loop really ran missions
     # No descriptor leak (sockets, SQLite files): at most a transient one or two (a WAL
     # checkpoint, a Zenoh link) over the whole run.

@@ -314,3 +314,48 @@ def test_height_control_and_levelling_on_uneven_ground(spec: TerrainSpec) -> Non
     z_pm = -np.array([o.feet_body[o.support, 2].mean() for o in run.out[50:]])
     err = z_pm - SILO6().standing_height
     assert np.abs(err).max() < 0.04 and abs(err.mean()) < 0.01
+
+
+# ------------------------------------------------------------------ mode switches (3.7, 3.10)
+def test_crab_gait_recovers_after_a_spin_and_crabs_sideways_with_residual_yaw() -> None:
+    """SPIN → CRAB at 90° with the ~1e-8 rad/s yaw rate a tracker leaves on its line: the feet
+    the spin left without kinematic travel along the new direction are re-centred by the
+    lift-off planner's condition 2 (3.7) and speed gating (3.8), then the body crabs on."""
+    t_switch = 20.0
+
+    def command(t: float) -> GaitCommand:
+        if t < t_switch:
+            return GaitCommand(mode=GaitMode.SPIN, yaw_rate=0.05)
+        return GaitCommand(crab_angle=np.pi / 2, speed=0.05, yaw_rate=1e-8)
+
+    run = run_loop(command, t_switch + 40.0)
+    assert_sane(run)
+    k = int(np.searchsorted(run.t, t_switch))
+    assert run.yaw[k] > np.radians(40)  # it did spin (0.05 rad/s, both tripods alternating)
+    seg = run.xy[-1] - run.xy[k]
+    c, s = np.cos(run.yaw[-1]), np.sin(run.yaw[-1])
+    sideways = -s * seg[0] + c * seg[1]  # along the body's y axis: crab angle 90°
+    # Across the body the volumes are 0.12 m wide (a third of the 0.36 m stroke), so the
+    # gait cannot hold 50 mm/s sideways and slows itself (3.8): it keeps ~3/4 of it.
+    print(f"\nsideways after the spin: {sideways:.3f} m in 40 s")
+    assert sideways > 0.6 * 0.05 * 40.0
+    # Not a stall that ends in a standstill: the last 10 s still cover > 0.2 m.
+    assert np.hypot(*(run.xy[-1] - run.xy[-100])) > 0.2
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_walks_rough_ground_at_nominal_speed(seed: int) -> None:
+    """3 cm RMS rough ground of ~1 m wavelength (peaks ±9 cm, SPEC §2 3.4), belief known to
+    ±I_T, nominal 50 mm/s: 3 m without a failed touchdown or a missing foothold (the height
+    look-ahead keeps the ground within the legs' vertical reach)."""
+    world = World.build(terrain=TerrainSpec("rough", amplitude_m=0.03, wavelength_m=1.0,
+                                            seed=seed))
+    run = run_loop(GaitCommand(speed=0.05), 70.0, world=world,
+                   terrain=terrain_map_from(world, uncertainty_m=0.01),
+                   until=lambda r: r.pose[-1].x >= 3.0)
+    assert_sane(run)
+    assert run.pose[-1].x >= 3.0
+    reasons = {o.stop_reason for o in run.out}
+    assert StopReason.NO_FOOTHOLD not in reasons and StopReason.TOUCHDOWN_FAILED not in reasons
+    tilt = np.degrees(np.abs([[p.roll, p.pitch] for p in run.pose])).max()
+    assert tilt < 5.0

@@ -91,3 +91,18 @@ def test_swept_raster_is_conservative_and_gates_footholds() -> None:
     assert not tm.forbidden(np.array([[5.0, 5.0]]))[0]
     with pytest.raises(ValueError, match="polygon"):
         tm.mark_swept_polygon([(0, 0), (1, 1), (2, 2)])
+
+
+def test_placement_margin_grows_the_safety_disc_for_the_search_only() -> None:
+    """The foothold search keeps planned feet ``GaitParams.placement_margin`` (5 mm) outside
+    every safety circle; the terrain's own criterion (a foot centre may touch the circle,
+    thesis 3.11) is unchanged."""
+    tm = TerrainMap()
+    tm.add_forbidden(0.0, 0.0, 0.025, 0.075)
+    m = GaitParams().placement_margin
+    assert m == 0.005
+    pts = np.array([[0.074, 0.0], [0.076, 0.0], [0.0, 0.0799], [0.0, 0.0801]])
+    assert tm.forbidden(pts).tolist() == [True, False, False, False]
+    assert tm.forbidden(pts, m).tolist() == [True, True, True, False]
+    with pytest.raises(ValueError, match="margin"):
+        tm.forbidden(pts, -0.001)
