@@ -97,6 +97,9 @@ def run(sim_hours: float, rate: float, sample_s: float, workdir: Path) -> dict:
                                     "rss_mib": rss, "fds": fds, "missions": missions})
                     next_sample = time.monotonic() + sample_s
                 time.sleep(0.2)
+            rss, fds = proc_sample(robot.pid)  # the end of the run
+            samples.append({"wall_s": time.monotonic(), "sim_s": t_sim, "rss_mib": rss,
+                            "fds": fds, "missions": missions})
     finally:
         robot.send_signal(signal.SIGTERM)
         robot.wait(30)

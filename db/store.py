@@ -372,6 +372,75 @@ class Store:
             args.append(region)
         return [self._field(r) for r in self._db.execute(sql + " ORDER BY f.name", args)]
 
+    _FIELD_CHANGES = ("new_name", "datum", "boundary", "no_go", "country", "region", "notes")
+
+    def update_field(self, name: str, **changes: Any) -> Field:
+        """Change field ``name``: any of ``new_name``, ``datum``, ``boundary``, ``no_go``,
+        ``country``, ``region`` (None clears them), ``notes``; the others keep their values.
+        Validated like ``add_field`` before anything is written (a bad edit changes nothing).
+        A datum change is refused once alarms refer to the field: their local positions are
+        in the old datum. ``KeyError`` if there is no such field, ``ValueError`` naming the
+        problem otherwise."""
+        unknown = sorted(set(changes) - set(self._FIELD_CHANGES))
+        if unknown:
+            raise ValueError(f"update_field: unknown change(s) {', '.join(unknown)} (known: "
+                             f"{', '.join(self._FIELD_CHANGES)})")
+        old = self.field(name)
+        new_name = changes.get("new_name", old.name)
+        if not isinstance(new_name, str) or not new_name.strip():
+            raise ValueError("field name must not be empty")
+        datum = changes.get("datum", old.datum)
+        datum.validate()
+        b = _polygon_xy(changes.get("boundary", old.boundary), f"field {new_name!r} boundary")
+        ng = tuple(_polygon_xy(q, f"field {new_name!r} no_go[{i}]")
+                   for i, q in enumerate(changes.get("no_go", old.no_go)))
+        country = changes.get("country", old.country)
+        region = changes.get("region", old.region if "country" not in changes else None)
+        if region is not None and country is None:
+            raise ValueError(f"field {new_name!r}: a region needs its country")
+        notes = changes.get("notes", old.notes)
+        if not isinstance(notes, str):
+            raise ValueError(f"field {new_name!r}: notes must be text")
+        if new_name != old.name and self._db.execute(
+                "SELECT 1 FROM fields WHERE name = ?", (new_name,)).fetchone():
+            raise ValueError(f"field {new_name!r} already exists")
+        if datum != old.datum:
+            n = self._db.execute("SELECT COUNT(*) FROM alarms WHERE field_id = ?",
+                                 (old.id,)).fetchone()[0]
+            if n:
+                raise ValueError(f"field {old.name!r}: datum not changed, {n} alarm(s) refer "
+                                 "to the field in its current datum")
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            cid = self.add_country(country).id if country else None
+            rid = self.add_region(country, region).id if (country and region) else None
+            self._db.execute(
+                "UPDATE fields SET name = ?, country_id = ?, region_id = ?, datum_epsg = ?, "
+                "origin_easting = ?, origin_northing = ?, boundary_json = ?, nogo_json = ?, "
+                "notes = ? WHERE id = ?",
+                (new_name, cid, rid, int(datum.epsg), float(datum.easting),
+                 float(datum.northing), json.dumps(b), json.dumps(ng), notes, old.id),
+            )
+            self._db.execute("COMMIT")
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        return self.field(new_name)
+
+    def delete_field(self, name: str) -> None:
+        """Delete field ``name``. Refused (``ValueError`` saying how many) while missions or
+        alarms refer to it: alarms are never lost, and a mission's field is its alarms' map.
+        ``KeyError`` if there is no such field."""
+        f = self.field(name)
+        n_m = self._db.execute("SELECT COUNT(*) FROM missions WHERE field_id = ?",
+                               (f.id,)).fetchone()[0]
+        n_a = self._db.execute("SELECT COUNT(*) FROM alarms WHERE field_id = ?",
+                               (f.id,)).fetchone()[0]
+        if n_m or n_a:
+            raise ValueError(f"field {name!r} not deleted: {n_m} mission(s) and {n_a} alarm(s) "
+                             "refer to it (alarms are never deleted; rename the field instead)")
+        self._db.execute("DELETE FROM fields WHERE id = ?", (f.id,))
+
     # ------------------------------------------------------------------ missions, tracks
     def add_mission(self, mission_id: str, *, robot_id: str, kind: str,
                     field: str | None = None, state: str = "planned",

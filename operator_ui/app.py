@@ -59,6 +59,13 @@ class StationParams:
             raise ValueError(f"rpc_timeout_s must be in [0.1, 30] s, got {self.rpc_timeout_s}")
 
 
+TERRAIN_PAD_M = 1.0
+"""Ground drawn around the field's bounding box [m]."""
+TERRAIN_SAMPLES = 4096
+"""Height samples asked of the robot for the terrain mesh (a few thousand: a 4 m field at
+about 7 cm spacing, and a 1-MB-class reply at most)."""
+
+
 def _cov_xy(st: m.RobotState) -> np.ndarray:
     c = np.asarray(st.cov, dtype=float)
     if c.size != 9 or not np.all(np.isfinite(c)):
@@ -81,6 +88,9 @@ class Station:
         self.selected: str | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._terrain_key: tuple | None = None
+        self.terrain: m.TerrainReply | None = None
+        """The last terrain grid drawn (the selected robot's belief)."""
         self.draw_log: deque = deque(maxlen=5000)
         """(robot t [s], state seq, station monotonic receive [s], monotonic drawn [s])."""
 
@@ -104,7 +114,7 @@ class Station:
             session, self.station_id,
             LinkCallbacks(
                 on_state=self._on_state, on_alarm=self._on_alarm, on_event=self._on_event,
-                on_presence=self._on_presence,
+                on_presence=self._on_presence, on_zones=self._on_zones,
             ),
         )
         self._refresher = threading.Thread(target=self._refresh_loop, daemon=True,
@@ -164,6 +174,11 @@ class Station:
             self.link.stats.errors += 1
             self.link.stats.last_error = f"event from {rid}: {e}"
 
+    def _on_zones(self, rid: str, zs: m.ForbiddenZones) -> None:
+        if self.fleet.set_zones(rid, zs):
+            self.scene.draw_zones(rid, [(z.x, z.y, z.radius, z.safety_radius, z.source)
+                                        for z in zs.zones])
+
     def _on_presence(self, rid: str, alive: bool) -> None:
         self.fleet.set_alive(rid, alive)
         if alive:
@@ -215,9 +230,44 @@ class Station:
         while not self._stop.wait(period):
             try:
                 self.panels.refresh()
+                self.refresh_terrain()
             except Exception as e:  # noqa: BLE001 - a display bug must not stop the station
                 self.link.stats.errors += 1
                 self.link.stats.last_error = f"refresh: {e}"
+
+    def terrain_bounds(self) -> tuple[float, float, float, float] | None:
+        """What the terrain mesh covers [m]: the field's bounding box plus ``TERRAIN_PAD_M``
+        (None without a field: the robot's default, 10 m about itself)."""
+        b, _ = self.panels.fields.current_geometry()
+        if b is None:
+            return None
+        lo, hi = b.min(axis=0) - TERRAIN_PAD_M, b.max(axis=0) + TERRAIN_PAD_M
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+    def refresh_terrain(self, force: bool = False) -> bool:
+        """Ask the selected robot for its terrain belief over ``terrain_bounds`` (the
+        ``terrain`` RPC, ``TERRAIN_SAMPLES`` points) and draw it, when the robot or the bounds
+        changed since the last time (or ``force``). True when a mesh was drawn."""
+        key = (self.selected, self.terrain_bounds())
+        if key[0] is None or (key == self._terrain_key and not force):
+            return False
+        self._terrain_key = key
+        try:
+            rep = self.call("terrain", m.TerrainRequest(bounds=key[1],
+                                                        max_samples=TERRAIN_SAMPLES))
+        except LinkError as e:
+            self._terrain_key = None  # try again on the next refresh
+            self.link.stats.last_error = f"terrain: {e}"
+            return False
+        if not rep.ok or not isinstance(rep, m.TerrainReply):
+            self.link.stats.last_error = f"terrain: {rep.error.message if rep.error else '?'}"
+            return False
+        from operator_ui.scene import terrain_mesh
+
+        self.terrain = rep
+        self.scene.draw_terrain(*terrain_mesh(rep.x0, rep.y0, rep.dx, rep.dy, rep.nx, rep.ny,
+                                              rep.heights))
+        return True
 
     def close(self) -> None:
         self._stop.set()

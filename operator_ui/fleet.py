@@ -38,6 +38,8 @@ class RobotView:
     """Touchdowns seen since discovery (the foothold layer redraws when it changes)."""
     swept_xy: list = field(default_factory=list)
     """Body positions [m] while a coverage mission was sweeping (drawn as swept area)."""
+    zones: m.ForbiddenZones | None = None
+    """The forbidden zones of the robot's terrain map (latest list), None until it sends one."""
 
     def link_status(self, now: float | None = None) -> str:
         """``online`` (token present, telemetry < 1 s old), ``stale`` (token present but no
@@ -91,6 +93,13 @@ class Fleet:
         view = self.get(rid)
         with self._lock:
             view.events.appendleft(ev)
+
+    def set_zones(self, rid: str, zones: m.ForbiddenZones) -> bool:
+        """Keep the robot's latest zone list; True if it differs from the one before."""
+        view = self.get(rid)
+        with self._lock:
+            prev, view.zones = view.zones, zones
+        return prev is None or prev.zones != zones.zones
 
     def set_alive(self, rid: str, alive: bool) -> None:
         view = self.get(rid)

@@ -35,6 +35,8 @@ class LinkCallbacks:
     on_event: Callable[[str, m.Event], None] | None = None
     on_presence: Callable[[str, bool], None] | None = None
     """(robot id, alive) when a robot's liveliness token appears or disappears."""
+    on_zones: Callable[[str, m.ForbiddenZones], None] | None = None
+    """(robot id, every forbidden zone of its terrain map)."""
 
 
 @dataclass
@@ -72,6 +74,7 @@ class StationLink:
             self.session.declare_subscriber(keys.ALL_ROBOTS_STATE, self._on_state),
             self.session.declare_subscriber(keys.ALL_ROBOTS_ALARMS, self._on_alarm),
             self.session.declare_subscriber(keys.ALL_ROBOTS_EVENTS, self._on_event),
+            self.session.declare_subscriber(keys.ALL_ROBOTS_ZONES, self._on_zones),
             self.session.liveliness().declare_subscriber(
                 keys.ALL_ROBOTS_ALIVE, self._on_alive, history=True
             ),
@@ -112,6 +115,15 @@ class StationLink:
                 self.cb.on_event(rid, ev)
         except Exception as e:  # noqa: BLE001
             self._fail("event", e)
+
+    def _on_zones(self, sample: zenoh.Sample) -> None:
+        try:
+            rid = keys.robot_id_of(str(sample.key_expr))
+            zs = codec.decode(sample.payload, m.ForbiddenZones)
+            if rid and self.cb.on_zones:
+                self.cb.on_zones(rid, zs)
+        except Exception as e:  # noqa: BLE001
+            self._fail("zones", e)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         try:

@@ -33,6 +33,12 @@ TRANSIT_COLOUR = (250, 170, 20)
 FIELD_COLOUR = (30, 30, 30)
 NOGO_COLOUR = (220, 30, 30)
 TRUTH_COLOUR = (0, 200, 120)
+TERRAIN_COLOUR = (196, 178, 140)
+ZONE_COLOURS: dict[str, tuple[int, int, int]] = {
+    "alarm": (230, 40, 40),  # red like an unconfirmed alarm: a suspected mine under it
+    "touchdown_failed": (150, 80, 20),  # brown: a hole or soft ground a foot found
+    "known": (120, 0, 0),  # dark red: in the map before the mission (surveyed)
+}
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -76,6 +82,42 @@ def uncertainty_ellipse(
     t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
     u = np.stack([np.cos(t), np.sin(t)])
     return (axes @ u).T + np.asarray(centre, dtype=float)
+
+
+def terrain_mesh(x0: float, y0: float, dx: float, dy: float, nx: int, ny: int,
+                 heights: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle mesh of a height grid: vertices ``(nx·ny, 3)`` [m] at ``(x0 + i·dx, y0 + j·dy,
+    heights[j·nx + i])`` and faces ``(2·(nx−1)·(ny−1), 3)`` (two counter-clockwise triangles
+    per cell seen from above, so their normals point up). ``ValueError`` if the sizes
+    disagree."""
+    if nx < 2 or ny < 2 or len(heights) != nx * ny:
+        raise ValueError(f"terrain grid: need nx, ny >= 2 and nx*ny heights, got nx={nx}, "
+                         f"ny={ny}, {len(heights)} heights")
+    xs, ys = x0 + dx * np.arange(nx), y0 + dy * np.arange(ny)
+    gx, gy = np.meshgrid(xs, ys)
+    verts = np.column_stack([gx.ravel(), gy.ravel(), np.asarray(heights, float)])
+    i, j = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1))
+    a = (j * nx + i).ravel()  # lower-left corner of each cell
+    b, c, d = a + 1, a + nx + 1, a + nx
+    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    return verts.astype(np.float32), faces.astype(np.uint32)
+
+
+def zone_segments(zones: Sequence[tuple[float, float, float, float, str]], z: float = 0.004,
+                  n: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """Outlines of forbidden zones (x, y, radius, safety radius [m], source): the disc and its
+    safety circle, as segments ``(N, 2, 3)`` [m] and per-segment colours ``(N, 2, 3)`` uint8
+    (``ZONE_COLOURS`` by source; magenta for an unknown source)."""
+    segs, cols = [], []
+    for x, y, r, sr, src in zones:
+        colour = ZONE_COLOURS.get(src, (255, 0, 255))
+        for radius in sorted({max(float(r), 0.005), float(sr)}):
+            seg = outline_segments(circle_outline(x, y, radius, n), z)
+            segs.append(seg)
+            cols.append(np.broadcast_to(np.array(colour, np.uint8), seg.shape))
+    if not segs:
+        return np.zeros((0, 2, 3)), np.zeros((0, 2, 3), np.uint8)
+    return np.concatenate(segs), np.concatenate(cols)
 
 
 def leg_joint_points(robot: SILO6, q: np.ndarray) -> np.ndarray:
@@ -179,6 +221,9 @@ class SceneView:
         self._swept_mask: np.ndarray | None = None
         self._swept_grid: SweptGrid | None = None
         self.show_truth = False
+        self.zone_nodes: dict[str, viser.LineSegmentsHandle] = {}
+        """The forbidden-zone outlines drawn, by robot id."""
+        self.terrain_node: viser.MeshHandle | None = None
         scene = server.scene
         scene.set_up_direction("+z")
         server.initial_camera.position = (-3.0, -5.0, 6.0)
@@ -223,6 +268,21 @@ class SceneView:
             "/field/nogo", np.concatenate(segs) if segs else np.zeros((0, 2, 3)), NOGO_COLOUR,
             thickness=0.02,
         )
+
+    def draw_terrain(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        """The robot's terrain belief as a mesh (``terrain_mesh``), just under the overlays."""
+        self.terrain_node = self.server.scene.add_mesh_simple(
+            "/terrain/mesh", vertices, faces, color=TERRAIN_COLOUR, flat_shading=False,
+            side="double", position=(0.0, 0.0, -0.004), cast_shadow=False,
+            receive_shadow=False,
+        )
+
+    def draw_zones(self, rid: str, zones: Sequence[tuple[float, float, float, float, str]]
+                   ) -> None:
+        """The forbidden zones robot ``rid`` declared (``zone_segments``), coloured by source."""
+        segs, cols = zone_segments(zones)
+        self.zone_nodes[rid] = self.server.scene.add_line_segments(
+            f"/zones/{rid}", segs.astype(np.float32), cols, thickness=0.012)
 
     def draw_vertices(self, points: np.ndarray) -> None:
         """The vertices being entered (N, 2) [m], as orange dots (joined until closed)."""

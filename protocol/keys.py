@@ -41,6 +41,7 @@ VERBS: tuple[str, ...] = (
     "mode",
     "alarms",
     "config",
+    "terrain",
 )
 """The RPC verbs a robot serves under ``dylema/robot/<rid>/rpc/<verb>``."""
 
@@ -79,6 +80,15 @@ KEYS: tuple[KeySpec, ...] = (
         "on change",
         "Human-readable events with a machine code (e.g. `dgps_lost`, "
         "`stopped:localization`, `mission_done`).",
+    ),
+    KeySpec(
+        "dylema/robot/<rid>/zones",
+        "ForbiddenZones",
+        "robot server",
+        "on change, and every 2 s",
+        "The forbidden zones of the robot's terrain map (discs the feet must not land in: "
+        "x, y, radius, safety radius [m], source known / alarm / touchdown_failed), the full "
+        "list each time. Extension of the DESIGN key space (additive).",
     ),
     KeySpec(
         "dylema/robot/<rid>/cmd/teleop",
@@ -145,6 +155,11 @@ def event(rid: str) -> str:
     return f"{PREFIX}/robot/{check_id('robot id', rid)}/event"
 
 
+def zones(rid: str) -> str:
+    """Forbidden-zones key of robot ``rid`` (payload ``ForbiddenZones``)."""
+    return f"{PREFIX}/robot/{check_id('robot id', rid)}/zones"
+
+
 def teleop(rid: str) -> str:
     """Teleoperation stream key of robot ``rid`` (payload ``TeleopCommand``)."""
     return f"{PREFIX}/robot/{check_id('robot id', rid)}/cmd/teleop"
@@ -172,6 +187,7 @@ ALL_ROBOTS_ALIVE = f"{PREFIX}/robot/*/alive"
 ALL_ROBOTS_STATE = f"{PREFIX}/robot/*/state"
 ALL_ROBOTS_EVENTS = f"{PREFIX}/robot/*/event"
 ALL_ROBOTS_ALARMS = f"{PREFIX}/robot/*/alarm/*"
+ALL_ROBOTS_ZONES = f"{PREFIX}/robot/*/zones"
 ALL_STATIONS_ALIVE = f"{PREFIX}/station/*/alive"
 
 

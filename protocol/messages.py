@@ -95,7 +95,9 @@ class LegState(msgspec.Struct, kw_only=True):
 
 class MissionProgress(msgspec.Struct, kw_only=True):
     """Where the mission stands: ``segment`` index of ``segments``, ``progress`` in [0, 1]
-    (fraction of path length done), ``done``."""
+    (fraction of the path length covered: the segments passed plus the projection of the
+    pose on the current one), ``done``; ``eta_s`` [s] time left (remaining length at the
+    commanded speed plus the spins still ahead; None from robots older than this field)."""
 
     mission_id: str
     kind: Literal["path", "coverage"]
@@ -103,6 +105,7 @@ class MissionProgress(msgspec.Struct, kw_only=True):
     segments: int
     progress: float
     done: bool = False
+    eta_s: float | None = None
 
 
 SAFETY_STATES: tuple[str, ...] = ("idle", "teleop", "mission", "paused", "stopped", "estopped")
@@ -171,6 +174,33 @@ class RobotState(_Message, kw_only=True):
     true_pose: Pose | None = None
     last_teleop_t: float | None = None
     uptime: float = 0.0
+
+
+ZONE_SOURCES: tuple[str, ...] = ("known", "alarm", "touchdown_failed")
+"""Values of ``ForbiddenZone.source``: in the robot's map from the start (e.g. surveyed),
+declared around a detector alarm, declared where a foot found no ground."""
+
+
+class ForbiddenZone(msgspec.Struct, kw_only=True):
+    """A disc the feet must not land in: centre ``x``, ``y`` [m], ``radius`` [m], the
+    ``safety_radius`` [m] foot centres stay out of (thesis 3.11), ``source`` one of
+    ``ZONE_SOURCES``."""
+
+    x: float
+    y: float
+    radius: float
+    safety_radius: float
+    source: str = "known"
+
+
+class ForbiddenZones(_Message, kw_only=True):
+    """Every forbidden zone of the robot's terrain map (key ``dylema/robot/<rid>/zones``),
+    the full list each time: ``seq`` counts the changes, ``t`` [s] robot clock."""
+
+    robot_id: str
+    t: float
+    seq: int
+    zones: list[ForbiddenZone] = []
 
 
 class Datum(msgspec.Struct, kw_only=True):
@@ -378,6 +408,41 @@ class AlarmsReply(Reply, kw_only=True):
     more: bool = False
 
 
+class TerrainRequest(_Request, kw_only=True):
+    """``terrain``: sample the robot's terrain map (its belief of the ground heights) on a
+    regular grid over ``bounds`` (x_min, y_min, x_max, y_max) [m] (None: 10 m × 10 m about the
+    robot) with at most ``max_samples`` points."""
+
+    bounds: tuple[Finite, Finite, Finite, Finite] | None = None
+    max_samples: Annotated[int, msgspec.Meta(ge=4, le=20_000)] = 4096
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.bounds is not None:
+            x0, y0, x1, y1 = self.bounds
+            if not (x1 > x0 and y1 > y0):
+                raise ValueError(f"bounds: need x_min < x_max and y_min < y_max, got "
+                                 f"{self.bounds}")
+            if max(x1 - x0, y1 - y0) > 10_000.0:
+                raise ValueError(f"bounds: wider than 10 km ({self.bounds})")
+
+
+class TerrainReply(Reply, kw_only=True):
+    """``terrain`` answer: heights [m] at ``nx`` × ``ny`` grid points ``x0 + i·dx``,
+    ``y0 + j·dy``, row-major by y (``heights[j * nx + i]``); ``uncertainty`` I_T [m]
+    (eq. 3.8); ``zones`` the forbidden zones as on the ``zones`` key."""
+
+    x0: float = 0.0
+    y0: float = 0.0
+    dx: float = 0.0
+    dy: float = 0.0
+    nx: int = 0
+    ny: int = 0
+    heights: list[float] = []
+    uncertainty: float = 0.0
+    zones: list[ForbiddenZone] = []
+
+
 class StatusReply(Reply, kw_only=True):
     """Answer of the mission-control and estop verbs: the safety state after the request and
     the mission progress."""
@@ -396,6 +461,7 @@ REQUESTS: dict[str, type[_Request]] = {
     "mode": ModeRequest,
     "alarms": AlarmsRequest,
     "config": ConfigRequest,
+    "terrain": TerrainRequest,
 }
 """Request type of each RPC verb (``protocol.keys.VERBS``)."""
 
@@ -409,5 +475,6 @@ REPLIES: dict[str, type[Reply]] = {
     "mode": ModeReply,
     "alarms": AlarmsReply,
     "config": ConfigReply,
+    "terrain": TerrainReply,
 }
 """Reply type of each RPC verb."""

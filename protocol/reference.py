@@ -21,6 +21,8 @@ _STRUCTS: tuple[type[msgspec.Struct], ...] = (
     messages.MissionControlRequest, messages.StatusReply, messages.EstopRequest,
     messages.ModeRequest, messages.ModeReply, messages.ConfigRequest, messages.ConfigReply,
     messages.AlarmsRequest, messages.AlarmsReply, messages.Reply, messages.ErrorInfo,
+    messages.ForbiddenZones, messages.ForbiddenZone, messages.TerrainRequest,
+    messages.TerrainReply,
 )
 
 

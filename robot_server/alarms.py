@@ -27,7 +27,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.optimize import least_squares
 
 
 @dataclass(frozen=True)
@@ -443,15 +442,9 @@ def joint_fit(xy: np.ndarray, h: np.ndarray, s: np.ndarray, sd: np.ndarray,
         J[:, :, 3] = (-g * dz).T
         return J.reshape(len(s), 4 * k) * w[:, None]
 
-    try:
-        sol = least_squares(resid, x0, jac=jac, bounds=(lo, hi), method="trf",
-                            x_scale="jac", max_nfev=60)
-    except (ValueError, np.linalg.LinAlgError):
-        return None
-    pos, amp, dep = unpack(sol.x)
-    chi2 = float(sol.fun @ sol.fun)
+    v, J, chi2 = _levenberg_marquardt(resid, jac, x0, lo, hi)
+    pos, amp, dep = unpack(v)
     dof = max(len(s) - 4 * k, 1)
-    J = sol.jac
     try:
         cov = np.linalg.pinv(J.T @ J) * max(1.0, chi2 / dof)
     except np.linalg.LinAlgError:
@@ -459,6 +452,43 @@ def joint_fit(xy: np.ndarray, h: np.ndarray, s: np.ndarray, sd: np.ndarray,
     cxy = np.stack([cov[4 * j:4 * j + 2, 4 * j:4 * j + 2] for j in range(k)])
     model = _response(xy, h, pos, amp, dep, rc).sum(axis=0)
     return ObjectFit(pos, amp, dep, cxy, chi2, dof, model)
+
+
+def _levenberg_marquardt(resid, jac, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                         max_iter: int = 30) -> tuple[np.ndarray, np.ndarray, float]:
+    """Box-bounded Levenberg-Marquardt (steps clipped into [lo, hi]) for a few dozen
+    parameters: (solution, Jacobian there, χ²). Hand-written because the small problems at
+    every cluster closing are dominated by a general solver's per-iteration overhead."""
+    v = x0.copy()
+    r = resid(v)
+    chi2 = float(r @ r)
+    lam = 1e-3
+    J = jac(v)
+    for _ in range(max_iter):
+        A = J.T @ J
+        g = J.T @ r
+        d = np.maximum(np.diag(A), 1e-12)
+        improved = False
+        while lam < 1e8:
+            try:
+                step = np.linalg.solve(A + lam * np.diag(d), -g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            vn = np.clip(v + step, lo, hi)
+            rn = resid(vn)
+            cn = float(rn @ rn)
+            if cn < chi2:
+                improved = True
+                done = chi2 - cn < 1e-7 * chi2 + 1e-12
+                v, r, chi2 = vn, rn, cn
+                lam = max(lam / 3.0, 1e-9)
+                break
+            lam *= 4.0
+        J = jac(v)
+        if not improved or done:
+            break
+    return v, J, chi2
 
 
 def _initial_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, params: AlarmParams
@@ -484,8 +514,8 @@ def _initial_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, params: Alarm
 
 
 def resolve_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, pos_sigma: np.ndarray,
-                    params: AlarmParams) -> tuple[list[tuple[int, np.ndarray, np.ndarray]],
-                                                  np.ndarray]:
+                    params: AlarmParams, primary: int | None = None
+                    ) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], np.ndarray]:
     """Objects of a closed cluster by a joint multi-object fit with a model-based test.
 
     Candidates come from ``peel_peaks``; all are fitted together (``joint_fit``) with each
@@ -496,7 +526,10 @@ def resolve_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, pos_sigma: np.
     explains its samples; and an object whose own peak (head at the nominal height straight
     above it) is below τ is no alarm. Returns (peak sample index, position (2,), fit
     covariance (2, 2) [m²]) per object, strongest first, and the residual signal (n,).
+    Peak sample indices are among the first ``primary`` samples (default all: the cluster's
+    own; the rest are quiet samples around it that constrain the fit).
     Falls back to ``peel_peaks`` (covariance 0) when the joint fit fails."""
+    n_primary = len(s) if primary is None else primary
     idx, pos, amp, dep = _initial_objects(xy, h, s, params)
     if not idx:
         return [], s.astype(float).copy()
@@ -552,7 +585,7 @@ def resolve_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, pos_sigma: np.
     out = []
     for m in range(len(keep)):
         own = full.object_signal(m, xy, h, rc)
-        i = int(np.argmax(own))
+        i = int(np.argmax(own[:n_primary]))
         out.append((i, full.pos[m].copy(), full.cov[m], float(own[i])))
     out.sort(key=lambda o: -o[3])
     return [(i, p, c) for i, p, c, _ in out], s - full.model
@@ -573,6 +606,9 @@ class AlarmMerger:
         self.mission_id = mission_id
         self.next_seq = next_seq
         self._open: list[_Cluster] = []
+        # Recent samples below the low threshold, (t, xy, s, h, σ_pos) per tick: they join
+        # no cluster but tell the joint fit where the objects are not.
+        self._quiet: list[tuple[np.ndarray, ...]] = []
         self._alarm_xy: list[tuple[float, float]] = []
         self.repeats = 0
         """Closed peaks dropped as repeat detections of an earlier alarm."""
@@ -646,6 +682,10 @@ class AlarmMerger:
             if s[i] >= p.threshold:
                 joined.hits += 1
                 joined.fresh = True
+        low = s < p.low_threshold
+        if np.any(low):
+            sig = np.full(int(low.sum()), float(np.sqrt(0.5 * np.trace(cov))))
+            self._quiet.append((t[low], xy[low], s[low], hh[low], sig))
         for c in self._open:
             if c.fresh and c.hits >= p.min_hits:
                 zones.extend(self._provisional_zones(c, cov))
@@ -654,6 +694,8 @@ class AlarmMerger:
             now = float(t[-1]) if len(t) else -np.inf
         closing = [c for c in self._open if now - c.t_last > p.close_after_s]
         alarms = self._close(closing)
+        oldest = min((c.t[0] for c in self._open), default=now) - p.close_after_s
+        self._quiet = [q for q in self._quiet if len(q[0]) and q[0][-1] >= oldest]
         zones.extend(self._final_zone(a) for a in alarms)
         return MergeResult(tuple(alarms), tuple(zones), self._withdrawn(closing))
 
@@ -719,6 +761,24 @@ class AlarmMerger:
         return ForbiddenZone(a.x, a.y, a.radius_m, a.radius_m + self.params.safety_margin_m,
                              a.id)
 
+    def _quiet_near(self, c: _Cluster) -> tuple[np.ndarray, ...]:
+        """The quiet samples (below the low threshold) within ``link_radius_m`` of the
+        cluster's samples and its time span ± ``close_after_s``: (xy (m, 2), s, h, σ_pos)."""
+        p = self.params
+        if not self._quiet:
+            return np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0)
+        t, xy, s, h, sp = (np.concatenate([q[k] for q in self._quiet]) for k in range(5))
+        xy = xy.reshape(-1, 2)
+        cxy = np.asarray(c.xy)
+        sel = (t >= c.t[0] - p.close_after_s) & (t <= c.t_last + p.close_after_s)
+        lo, hi = cxy.min(axis=0) - p.link_radius_m, cxy.max(axis=0) + p.link_radius_m
+        sel &= np.all((xy >= lo) & (xy <= hi), axis=1)
+        idx = np.flatnonzero(sel)
+        if len(idx):
+            d2 = np.sum((xy[idx, None, :] - cxy[None, :, :]) ** 2, axis=-1)
+            idx = idx[np.min(d2, axis=1) <= p.link_radius_m**2]
+        return xy[idx], s[idx], h[idx], sp[idx]
+
     def _close(self, clusters: list[_Cluster]) -> list[AlarmRecord]:
         p = self.params
         out: list[AlarmRecord] = []
@@ -731,7 +791,11 @@ class AlarmMerger:
             edge = np.asarray(c.edge)
             covs = np.asarray(c.cov)
             pos_sigma = np.sqrt(0.5 * np.trace(covs, axis1=1, axis2=2))
-            peaks, resid = resolve_objects(xy, np.asarray(c.h), s, pos_sigma, p)
+            qx, qs, qh, qp = self._quiet_near(c)
+            peaks, resid = resolve_objects(
+                np.vstack([xy, qx]), np.concatenate([c.h, qh]), np.concatenate([s, qs]),
+                np.concatenate([pos_sigma, qp]), p, primary=len(s))
+            resid = resid[:len(s)]
             kept_at = [pos for i, pos, _ in peaks if edge[i]]
             located = [pos for i, pos, _ in peaks if not edge[i]]
             c.withdrawn = self._explained_zones(c, xy, s, resid, located, kept_at)

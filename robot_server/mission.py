@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from protocol.messages import CoverageMission, MissionLoadRequest, MissionProgress, PathMission
-from robot_server.gait.types import GaitCommand
+from robot_server.gait.types import GaitCommand, GaitMode
 from robot_server.planning.coverage import CoverageParams, plan_coverage
 from robot_server.planning.path import CoveragePath
 from robot_server.tracking import PathTracker, TrackingOutput, TrackingParams
@@ -53,6 +53,11 @@ class Mission:
     segment: int = 0
     done: bool = False
     last: TrackingOutput | None = None
+    position: tuple[float, float] | None = None
+    """The estimated (x, y) [m] of the last ``step``."""
+    covered_m: float = 0.0
+    """Path length covered so far [m]: the highest ``covered_length`` reached (the projection
+    drifts back a few mm while the body spins at a segment start; progress never does)."""
 
     @classmethod
     def load(cls, req: MissionLoadRequest, start: tuple[float, float],
@@ -72,19 +77,54 @@ class Mission:
         """The gait command for the estimated pose (x, y [m], yaw [rad]) over ``dt`` [s]."""
         out = self.tracker.step(x, y, yaw, dt)
         self.last = out
+        self.position = (float(x), float(y))
         self.segment = int(out.segment)
         self.done = bool(out.done)
         return out.command
 
+    def covered_length(self) -> float:
+        """Path length [m] up to the robot: the lengths of the segments already passed plus the
+        projection of the last estimated position on the current segment S^i (clamped to
+        [0, |S^i|]; the tracker's eq. 7.8 switching keeps it within the segment)."""
+        segs = self.path.segments
+        if self.done or self.segment >= len(segs):
+            return self.path.length
+        i = max(self.segment, 0)
+        along = 0.0
+        if self.position is not None:
+            seg = segs[i]
+            ux, uy = seg.end[0] - seg.start[0], seg.end[1] - seg.start[1]
+            vx, vy = self.position[0] - seg.start[0], self.position[1] - seg.start[1]
+            along = min(max((ux * vx + uy * vy) / max(seg.length, 1e-12), 0.0), seg.length)
+        return sum(s.length for s in segs[:i]) + along
+
+    def eta_s(self) -> float:
+        """Time left [s]: the remaining length at the commanded ``speed`` [m/s] plus the
+        spins still ahead (the heading changes at the remaining segment starts, and the
+        heading error left at the current one while spinning there) at the tracker's
+        ``max_yaw_rate`` [rad/s] (thesis 7.3.4: the body turns in place at each corner)."""
+        if self.done:
+            return 0.0
+        segs = self.path.segments
+        i = min(max(self.segment, 0), len(segs) - 1)
+        turn = 0.0
+        for a, b in zip(segs[i:-1], segs[i + 1:], strict=False):
+            turn += abs((b.heading - a.heading + math.pi) % (2 * math.pi) - math.pi)
+        if self.last is not None and self.last.command.mode is GaitMode.SPIN:
+            turn += abs(float(self.last.heading_error))
+        remaining = max(self.path.length - self.covered_m, 0.0)
+        return remaining / self.speed + turn / self.tracker.params.max_yaw_rate
+
     def progress(self) -> MissionProgress:
-        """Telemetry of the mission: segment, fraction of path length done."""
+        """Telemetry of the mission: segment, fraction of the path length covered
+        (``covered_length`` / path length, never decreasing), ETA [s]."""
         segs = self.path.segments
         total = self.path.length or 1.0
-        done_len = sum(s.length for s in segs[: min(self.segment, len(segs))])
-        frac = 1.0 if self.done else min(1.0, done_len / total)
+        self.covered_m = max(self.covered_m, self.covered_length())
+        frac = 1.0 if self.done else min(1.0, self.covered_m / total)
         return MissionProgress(mission_id=self.mission_id, kind=self.kind,  # type: ignore[arg-type]
                                segment=self.segment, segments=len(segs), progress=frac,
-                               done=self.done)
+                               done=self.done, eta_s=self.eta_s())
 
 
 def mission_record(mission: Mission, *, state: str, reason: str,

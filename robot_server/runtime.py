@@ -146,6 +146,12 @@ class RobotServer:
         self._held_alarms: list[dict[str, Any]] = []
         self._held_retry_t = -math.inf
         self._detected: list[Any] = []  # alarms of this tick's detection step, to record
+        self._pub_zones: Any = None
+        self._zone_arr: np.ndarray | None = None  # the terrain map's zones last seen
+        self._zone_src: dict[tuple[float, ...], str] = {}
+        self._zones_seq = 0
+        self._zones_pub_t = -math.inf
+        self._zones_dirty = False
 
     # ------------------------------------------------------------------ clock
     def uptime(self) -> float:
@@ -163,6 +169,8 @@ class RobotServer:
         # blocking put stalls the loop (and so the link-loss pause) until the link returns.
         self._pub_event = s.declare_publisher(
             keys.event(self.rid), congestion_control=zenoh.CongestionControl.DROP)
+        self._pub_zones = s.declare_publisher(
+            keys.zones(self.rid), congestion_control=zenoh.CongestionControl.DROP)
         self._decls += [
             s.declare_queryable(keys.rpc_all(self.rid), self._on_query),
             s.declare_subscriber(keys.teleop(self.rid), self._on_teleop),
@@ -381,6 +389,8 @@ class RobotServer:
                     return m.ModeReply(ok=True, link_policy=self.safety.params.link_policy)
                 elif verb == "config":
                     return self._config(req)
+                elif verb == "terrain":
+                    return self._terrain(req)
                 elif verb == "alarms":
                     alarms, more = self.outbox.since(req.since_seq, req.limit)
                     return m.AlarmsReply(ok=True, alarms=alarms, more=more,
@@ -440,6 +450,80 @@ class RobotServer:
                              localization_budget_m=p.localization_budget_m,
                              stall_timeout_s=p.stall_timeout_s, state_rate_hz=self.state_rate_hz,
                              control_period_s=self.params.period_s)
+
+    # ------------------------------------------------------------------ terrain and zones
+    def _terrain_map(self) -> Any:
+        """The gait's ``TerrainMap`` (the robot's belief of the ground), or None."""
+        return getattr(getattr(self.controller, "gait", None), "terrain", None)
+
+    def _track_zones(self, gait_events: Any) -> None:
+        """Follow the terrain map's forbidden zones and tell where each came from: in the map
+        at the first tick = ``known``; declared by the gait's touchdown-failed event at its
+        position = ``touchdown_failed``; any other (detection) = ``alarm``."""
+        tmap = self._terrain_map()
+        if tmap is None:
+            return
+        z = tmap.forbidden_zones
+        prev = self._zone_arr
+        if prev is not None and prev.shape == z.shape and np.array_equal(prev, z):
+            return
+        failed = " ".join(e for e in gait_events if str(e).startswith("touchdown failed"))
+        src: dict[tuple[float, ...], str] = {}
+        for row in z:
+            k = tuple(float(v) for v in row)
+            if k in self._zone_src:
+                src[k] = self._zone_src[k]
+            elif prev is None:
+                src[k] = "known"
+            elif f"({k[0]:.3f}, {k[1]:.3f})" in failed:
+                src[k] = "touchdown_failed"
+            else:
+                src[k] = "alarm"
+        self._zone_arr, self._zone_src = z, src
+        self._zones_seq += 1
+        self._zones_dirty = True
+
+    def _zones_list(self) -> list[m.ForbiddenZone]:
+        return [m.ForbiddenZone(x=k[0], y=k[1], radius=k[2], safety_radius=k[3], source=s)
+                for k, s in self._zone_src.items()]
+
+    def _publish_zones(self) -> None:
+        """Publish ``ForbiddenZones`` when they changed, and every 2 s for late stations."""
+        now = self.uptime()
+        if self._pub_zones is None or not (self._zones_dirty or now - self._zones_pub_t >= 2.0):
+            return
+        with self._lock:
+            msg = m.ForbiddenZones(robot_id=self.rid, t=self._robot_t(), seq=self._zones_seq,
+                                   zones=self._zones_list())
+            self._zones_dirty, self._zones_pub_t = False, now
+        self._pub_zones.put(codec.encode(msg))
+
+    def _terrain(self, req: m.TerrainRequest) -> m.TerrainReply:
+        """Heights [m] of the robot's terrain map on a grid of at most ``req.max_samples``
+        points over ``req.bounds`` (10 m × 10 m about the robot when None), cells as square
+        as the bounds allow."""
+        if req.bounds is None:
+            x, y, _ = self._pose()
+            x0, y0, x1, y1 = x - 5.0, y - 5.0, x + 5.0, y + 5.0
+        else:
+            x0, y0, x1, y1 = req.bounds
+        w, h, n = x1 - x0, y1 - y0, req.max_samples
+        nx = int(min(max(2, math.floor(math.sqrt(n * w / h))), n // 2))
+        ny = max(2, n // nx)
+        xs, ys = np.linspace(x0, x1, nx), np.linspace(y0, y1, ny)
+        grid = np.stack(np.meshgrid(xs, ys), axis=-1)  # (ny, nx, 2), row-major by y
+        tmap = self._terrain_map()
+        height = tmap.height if tmap is not None else getattr(
+            self.controller, "terrain_height", None)
+        z = np.zeros((ny, nx)) if height is None else np.asarray(height(grid), float)
+        z = np.broadcast_to(z, (ny, nx))
+        if not np.isfinite(z).all():
+            raise ProtocolError("internal", "terrain map returned non-finite heights")
+        return m.TerrainReply(ok=True, x0=float(x0), y0=float(y0), dx=float(xs[1] - xs[0]),
+                              dy=float(ys[1] - ys[0]), nx=nx, ny=ny,
+                              heights=[float(v) for v in z.ravel()],
+                              uncertainty=float(getattr(tmap, "uncertainty", 0.0)),
+                              zones=self._zones_list())
 
     # ------------------------------------------------------------------ mission persistence
     def _save_mission(self) -> None:
@@ -568,6 +652,7 @@ class RobotServer:
                     self.port.command_arm(scan.arm_t, scan.arm_head_body)
                 for text in result.gait.events:
                     self._pending_events.append(("info", "gait", text))
+                self._track_zones(result.gait.events)
             self.port.step(dt)
         detected, self._detected = self._detected, []
         for a in detected:  # the outbox first, then the publication (record_alarm)
@@ -585,6 +670,7 @@ class RobotServer:
         k = max(1, round(1.0 / (self.state_rate_hz * dt)))
         if tick % k == 0:
             self.publish_state()
+        self._publish_zones()
 
     def _scan(self, frame: SensorFrame, estimate: Any, cmd: GaitCommand, dt: float) -> Any:
         """The detection step (``robot_server.detection``) when the controller has one: its

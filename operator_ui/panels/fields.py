@@ -339,8 +339,9 @@ class FieldsPanel:
         self.station.scene.reset_swept(np.array(f.boundary))
 
     def save(self) -> str | None:
-        """Store the draft as a new field (``db`` validates everything first; a refused
-        field changes nothing). Returns its name, or None with the reason shown."""
+        """Store the draft: a new field, or the edit of the stored field it was loaded from
+        (``db`` validates everything first; a refused field or edit changes nothing).
+        Returns its name, or None with the reason shown."""
         with self._lock:
             d = self.draft
             boundary, nogo = list(d.boundary), [list(p) for p in d.nogo if len(p) >= 3]
@@ -348,23 +349,27 @@ class FieldsPanel:
         name = self.name.value.strip()
         country = self.country.value.strip() or None
         region = self.region.value.strip() or None
+        notes = self.notes.value
         try:
-            if existing is not None:
-                raise ValueError(
-                    f"field {existing!r} is already stored and the database has no update: "
-                    "save the edit under a new name, then delete the old field")
             datum = self.datum()
-            f = self.station.db.run(
-                lambda s: s.add_field(name, datum=datum, boundary=boundary, no_go=nogo,
-                                      country=country, region=region, notes=self.notes.value))
-        except ValueError as e:
+            if existing is not None:
+                f = self.station.db.run(
+                    lambda s: s.update_field(existing, new_name=name, datum=datum,
+                                             boundary=boundary, no_go=nogo, country=country,
+                                             region=region, notes=notes))
+            else:
+                f = self.station.db.run(
+                    lambda s: s.add_field(name, datum=datum, boundary=boundary, no_go=nogo,
+                                          country=country, region=region, notes=notes))
+        except (ValueError, KeyError) as e:
             self.status.content = f"**Not saved:** {e}"
             return None
         with self._lock:
             self.draft.field_id, self.draft.name = f.id, f.name
         self.reload_list()
         self.select.value = f.name
-        self.status.content = f"Saved field **{f.name}** (#{f.id}, {len(f.boundary)} vertices)."
+        verb = "Updated" if existing is not None else "Saved"
+        self.status.content = f"{verb} field **{f.name}** (#{f.id}, {len(f.boundary)} vertices)."
         self.station.scene.reset_swept(np.array(boundary))
         return f.name
 
@@ -373,16 +378,13 @@ class FieldsPanel:
         if name is None:
             self.status.content = "Nothing to delete: select a saved field."
             return
-        if not self.station.db.run(lambda s: hasattr(s, "delete_field")):
-            self.status.content = "**Not deleted:** the database has no delete for fields yet."
-            return
         try:
             self.station.db.run(lambda s: s.delete_field(name))
         except (ValueError, KeyError) as e:
             self.status.content = f"**Not deleted:** {e}"
             return
         self.reload_list()
-        self.select.value = NEW_FIELD
+        self.new_field()
         self.status.content = f"Deleted field {name}."
 
     def record_mission(self, mission_id: str, robot_id: str, kind: str, params: dict) -> None:

@@ -217,9 +217,12 @@ class MissionPanel:
             return
         mp = view.state.mission
         self.progress.value = float(np.clip(mp.progress * 100.0, 0.0, 100.0))
-        speed = max(float(self.speed.value), 1e-3)
-        length = self.plan.length if self.plan is not None else 0.0
-        remaining = (1.0 - mp.progress) * length / speed
+        if mp.eta_s is not None:
+            remaining = mp.eta_s  # the robot's: its path, its speed, its spins still ahead
+        else:  # an older robot: estimate from the previewed plan
+            speed = max(float(self.speed.value), 1e-3)
+            length = self.plan.length if self.plan is not None else 0.0
+            remaining = (1.0 - mp.progress) * length / speed
         text = (f"Mission `{mp.mission_id}`: segment {mp.segment + 1}/{mp.segments}, "
                 f"{mp.progress * 100:.1f} %" +
                 (" — **done**" if mp.done else f", ETA {format_duration(remaining)}"))

@@ -20,6 +20,7 @@ stopped on the way; with the body at the planned speed this is the thesis's F' =
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -529,6 +530,9 @@ class FreeGait:
         new[support] += ground[support]
         tr = self._tr
         if tr is not None:
+            riding = tr.stage in ("move", "descend")
+            # Targets ride with the ground like supporting feet (one call for the three).
+            tgt_step = feet_velocity(tr.target, twist) * dt if riding else None
             for k, leg in enumerate(tr.legs):
                 if tr.landed[k]:
                     continue
@@ -541,9 +545,9 @@ class FreeGait:
                     new[leg] = q
                 elif ph == LegPhase.WAIT and tr.stage in ("lift", "search"):
                     new[leg] = feet[leg]  # waits in the body frame for the tripod (3.6.2)
-                elif tr.stage in ("move", "descend") and ph in (LegPhase.MOVE, LegPhase.WAIT,
-                                                                 LegPhase.DESCEND):
-                    g = tr.target[k] + feet_velocity(tr.target[k], twist) * dt
+                elif riding and ph in (LegPhase.MOVE, LegPhase.WAIT, LegPhase.DESCEND):
+                    assert tgt_step is not None
+                    g = tr.target[k] + tgt_step[k]
                     tr.target[k] = g
                     if ph == LegPhase.DESCEND:
                         q = feet[leg] + ground[leg]
@@ -553,13 +557,15 @@ class FreeGait:
                         new[leg] = q
                         continue
                     d = g - feet[leg]
-                    dh = float(np.hypot(d[0], d[1]))
+                    dh = math.hypot(d[0], d[1])
                     step_h = min(dh, p.move_speed * dt)
                     q = feet[leg].copy()
                     if dh > 1e-12:
                         q[:2] += d[:2] * (step_h / dh)
-                    q[2] += float(np.clip(d[2], -p.lift_speed * dt, p.lift_speed * dt))
-                    if np.linalg.norm(g - q) < 1e-9:
+                    dz = p.lift_speed * dt
+                    q[2] += min(max(float(d[2]), -dz), dz)
+                    r = g - q
+                    if math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) < 1e-9:
                         tr.reached[k] = True
                         self._phase[leg] = LegPhase.WAIT
                     new[leg] = q

@@ -87,9 +87,11 @@ def test_no_mine_in_reach_of_the_feet_is_unprotected(seed: int) -> None:
     assert len(alarms) >= 2
 
 
-@pytest.mark.xfail(reason="a mine next to a stronger object or at a lane's edge is sometimes "
-                          "located 0.05-0.08 m off; known gap, see docs/alarms.md", strict=False)
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("seed", [
+    pytest.param(0, marks=pytest.mark.xfail(
+        reason="seed 0's field holds a single rated mine: the 'real work' precondition "
+               "(>= 2 targets) does not hold", strict=True)),
+    *SEEDS[1:]])
 def test_every_detectable_mine_is_alarmed_within_5_cm(seed: int) -> None:
     mf, alarms, violations, terrain = _cached(seed)
     A = np.array([[a.x, a.y] for a in alarms]).reshape(-1, 2)
@@ -109,8 +111,6 @@ def test_every_detectable_mine_is_alarmed_within_5_cm(seed: int) -> None:
     assert len(set(ids)) == len(ids)
 
 
-@pytest.mark.xfail(reason="weak spurious alarms ~0.1 m from strong (> 8 g) shallow objects "
-                          "(fit residuals); known gap, see docs/alarms.md", strict=False)
 @pytest.mark.parametrize("seed", SEEDS)
 def test_95_percent_of_alarms_within_5_cm_of_an_object(seed: int) -> None:
     mf, alarms, _, _ = _cached(seed)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import shutil
 import time
@@ -69,6 +70,22 @@ def test_new_user_path_end_to_end(system, open_page, tmp_path: Path) -> None:
     stored = st.db.run(lambda s: s.field("Practice field"))
     assert sorted(stored.boundary) == sorted(FIELD)
     assert (stored.country, stored.region) == ("Spain", "Madrid")
+    # The robot's terrain belief over the field (+1 m) is drawn as a mesh: the demo's flat
+    # ground stays flat.
+    ter = wait_for(lambda: st.terrain if st.terrain is not None and st.terrain.x0 == -1.0
+                   else None, 15, "the terrain mesh of the field")
+    assert ter.nx * ter.ny <= 4096 and ter.nx * ter.ny > 1000
+    assert math.isclose(ter.x0 + (ter.nx - 1) * ter.dx, 5.0)
+    assert math.isclose(ter.y0 + (ter.ny - 1) * ter.dy, 4.0)
+    assert max(map(abs, ter.heights)) == 0.0
+    assert st.scene.terrain_node is not None
+    # The forbidden zone the robot knows (scenario: 2.5 cm disc at (3.2, 2.4)) is drawn.
+    zs = wait_for(lambda: st.fleet.robots[rid].zones, 10, "the robot's forbidden zones")
+    assert [(z.x, z.y, z.radius, z.source) for z in zs.zones] == [(3.2, 2.4, 0.025, "known")]
+    outline = np.asarray(st.scene.zone_nodes[rid].points).reshape(-1, 3)
+    r_drawn = np.hypot(outline[:, 0] - 3.2, outline[:, 1] - 2.4)
+    assert np.isclose(r_drawn.min(), 0.025, atol=1e-4)
+    assert np.isclose(r_drawn.max(), zs.zones[0].safety_radius, atol=1e-4)
     save_shot(page, tmp_path, "ui_fields.png")
 
     # 2. Plan: the page shows the planner's length and time estimate.
@@ -96,6 +113,18 @@ def test_new_user_path_end_to_end(system, open_page, tmp_path: Path) -> None:
     wait_for(lambda: np.hypot(system.state(rid).pose.x - p0.x,
                               system.state(rid).pose.y - p0.y) > 0.3, 40,
              "the robot to walk 0.3 m")
+    # Progress and ETA move while the robot walks: on the robot, in the panel and the page.
+    mp = wait_for(lambda: (system.state(rid).mission
+                           if system.state(rid).mission.progress > 0.01 else None), 20,
+                  "mission progress to rise")
+    # (the robot walks from where it stands to the path's start first: ≤ 1 m more)
+    assert mp.eta_s is not None
+    assert 0 < mp.eta_s < (plan.length + 1.0) / 0.05 + (plan.turn_angle() + 2 * math.pi) / 0.08
+    wait_for(lambda: st.panels.mission.progress.value > 1.0, 5, "the progress bar to move")
+    bar = page.get_by_role("progressbar")
+    wait_for(lambda: float(bar.get_attribute("aria-valuenow") or 0) > 1.0, 10,
+             "the page's progress bar to move")
+    page.get_by_text("ETA").wait_for()
     page.wait_for_timeout(600)
     p1 = system.state(rid).pose
     after = png_array(save_shot(page, tmp_path, "ui_mission.png"))
@@ -155,6 +184,14 @@ def test_new_user_path_end_to_end(system, open_page, tmp_path: Path) -> None:
     page.get_by_text("Stability margin").wait_for()
     save_shot(page, tmp_path, "ui_telemetry.png")
 
+    # 7. The field has a mission now: deleting it is refused and changes nothing.
+    before_db = st.db.run(lambda s: s.dump())
+    page.get_by_role("tab", name="Fields").click()
+    page.get_by_role("button", name="Delete field").click()
+    page.get_by_text("Not deleted").wait_for()
+    page.get_by_text("1 mission(s) and 0 alarm(s) refer to it").wait_for()
+    assert st.db.run(lambda s: s.dump()) == before_db
+
 
 def test_closing_the_page_while_driving_stops_the_robot(system, open_page) -> None:
     st, rid = system.station, "silo6-1"
@@ -200,6 +237,24 @@ def test_malformed_geojson_import_shows_an_error_and_changes_nothing(system, ope
     page.get_by_role("button", name="Import pasted text").click()
     page.get_by_text("Import failed (pasted text)").first.wait_for()
     assert st.db.run(lambda s: s.dump()) == before_db
+
+    # Edit the stored field (rename, notes, one vertex more), then delete it (no mission
+    # refers to it).
+    fid = st.db.run(lambda s: s.field("Kept field")).id
+    fill(page, "Name", "Kept field (north)")
+    fill(page, "Notes", "re-surveyed")
+    fill(page, "Vertex list", "2.0, 3.5")
+    page.get_by_role("button", name="Add listed vertices").click()
+    page.get_by_text("Boundary (5)").wait_for()
+    page.get_by_role("button", name="Save field").click()
+    page.get_by_text("Updated field").wait_for()
+    edited = st.db.run(lambda s: s.field("Kept field (north)"))
+    assert edited.id == fid and edited.notes == "re-surveyed" and len(edited.boundary) == 5
+    assert "Kept field" not in [f.name for f in st.db.run(lambda s: s.fields())]
+    page.get_by_role("button", name="Delete field").click()
+    page.get_by_text("Deleted field Kept field (north)").wait_for()
+    assert "Kept field (north)" not in [f.name for f in st.db.run(lambda s: s.fields())]
+    page.get_by_text("Boundary (0)").wait_for()
 
 
 def test_two_robots_commands_go_to_the_selected_one_only(system, open_page,

@@ -14,11 +14,14 @@ from operator_ui.fleet import gait_diagram
 from operator_ui.panels.fields import ground_hit
 from operator_ui.panels.mission import format_duration, split_by_kind
 from operator_ui.scene import (
+    ZONE_COLOURS,
     SweptGrid,
     leg_joint_points,
     leg_segments_world,
+    terrain_mesh,
     uncertainty_ellipse,
     yaw_wxyz,
+    zone_segments,
 )
 from operator_ui.teleop import TeleopParams, TeleopSetpoint, TeleopStreamer, clamp_setpoint
 from robot_server.model import SILO6
@@ -167,3 +170,34 @@ def test_parse_vertex_text() -> None:
         parse_vertex_text("0, 0\n4, x\n")
     with pytest.raises(ValueError, match="line 1"):
         parse_vertex_text("1, 2, 3")
+
+
+def test_terrain_mesh_of_a_slope_is_the_slope_with_upward_faces() -> None:
+    # A 3° slope rising east sampled on a 4 × 3 grid, 0.5 m spacing.
+    nx, ny, dx, dy = 4, 3, 0.5, 0.5
+    xs = -1.0 + dx * np.arange(nx)
+    heights = np.tile(np.tan(np.radians(3.0)) * xs, ny)
+    v, f = terrain_mesh(-1.0, 2.0, dx, dy, nx, ny, heights.tolist())
+    assert v.shape == (12, 3) and f.shape == (2 * 3 * 2, 3)
+    np.testing.assert_allclose(v[:, 2], np.tan(np.radians(3.0)) * v[:, 0], atol=1e-6)
+    np.testing.assert_allclose(v[nx + 1], (-0.5, 2.5, np.tan(np.radians(3.0)) * -0.5),
+                               atol=1e-6)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    normals = np.cross(b - a, c - a)
+    assert np.all(normals[:, 2] > 0)  # counter-clockwise from above: lit from above
+    # Every cell is covered by its two triangles: total area = the grid's plan area.
+    assert math.isclose(0.5 * normals[:, 2].sum(), (nx - 1) * dx * (ny - 1) * dy, rel_tol=1e-6)
+    with pytest.raises(ValueError, match="nx\\*ny heights"):
+        terrain_mesh(0.0, 0.0, 1.0, 1.0, 3, 3, [0.0] * 8)
+
+
+def test_zone_segments_draw_disc_and_safety_circle_by_source() -> None:
+    zones = [(1.0, 2.0, 0.05, 0.15, "alarm"), (3.0, 0.0, 0.1, 0.1, "touchdown_failed")]
+    segs, cols = zone_segments(zones, n=24)
+    assert segs.shape == (3 * 24, 2, 3) and cols.shape == segs.shape
+    r = np.hypot(segs[:48, :, 0] - 1.0, segs[:48, :, 1] - 2.0)
+    np.testing.assert_allclose(np.sort(np.unique(np.round(r, 9))), [0.05, 0.15])
+    assert (cols[:48] == ZONE_COLOURS["alarm"]).all()
+    assert (cols[48:] == ZONE_COLOURS["touchdown_failed"]).all()
+    empty, ecols = zone_segments([])
+    assert empty.shape == (0, 2, 3) and ecols.shape == (0, 2, 3)
