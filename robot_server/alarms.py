@@ -60,7 +60,9 @@ class AlarmParams:
       signal noise σ_n [detector units]; ``height_sigma_m`` >= 0 the IR height sensor's
       error [m]; ``max_depth_m`` > 0 the deepest object fitted [m]; ``max_objects`` >= 1
       candidates per cluster; ``min_delta_chi2`` > 0 the rise of χ² (in units of the reduced
-      χ²) without an object below which its neighbours explain its samples.
+      χ²) without an object below which its neighbours explain its samples;
+      ``max_fit_sigma_m`` > 0 [m]: an object the fit locates worse than this waits for the
+      coming passes (pinpointing) before it becomes an alarm.
     """
 
     threshold: float = 1.0
@@ -86,6 +88,7 @@ class AlarmParams:
     max_depth_m: float = 0.3
     max_objects: int = 8
     min_delta_chi2: float = 50.0
+    max_fit_sigma_m: float = 0.012
 
     def validate(self) -> None:
         """Raise ValueError naming the first parameter out of bounds."""
@@ -98,7 +101,7 @@ class AlarmParams:
             raise ValueError(f"fit_support must be in (0, 1), got {self.fit_support}")
         for name in ("link_radius_m", "close_after_s", "peak_radius_m", "separation_m",
                      "object_radius_m", "coil_radius_m", "nominal_head_height_m",
-                     "noise_sigma", "max_depth_m", "min_delta_chi2"):
+                     "noise_sigma", "max_depth_m", "min_delta_chi2", "max_fit_sigma_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("duplicate_radius_m", "k_sigma", "safety_margin_m",
@@ -530,7 +533,9 @@ def resolve_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, pos_sigma: np.
     own; the rest are quiet samples around it that constrain the fit).
     Falls back to ``peel_peaks`` (covariance 0) when the joint fit fails."""
     n_primary = len(s) if primary is None else primary
-    idx, pos, amp, dep = _initial_objects(xy, h, s, params)
+    # Candidates from the cluster's own samples (the quiet ones hold no peak).
+    idx, pos, amp, dep = _initial_objects(xy[:n_primary], h[:n_primary], s[:n_primary],
+                                          params)
     if not idx:
         return [], s.astype(float).copy()
 
@@ -547,8 +552,9 @@ def resolve_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, pos_sigma: np.
     keep = list(range(len(idx)))
     res = fit(keep, pos, amp, dep)
     if res is None or res[0] is None:
-        peaks, resid = peel_peaks(xy, s, params)
-        return [(i, p, np.zeros((2, 2))) for i, p, _ in peaks], resid
+        peaks, resid = peel_peaks(xy[:n_primary], s[:n_primary], params)
+        return ([(i, p, np.zeros((2, 2))) for i, p, _ in peaks],
+                np.concatenate([resid, s[n_primary:]]))
     full, sd = res
     h_nom = params.nominal_head_height_m
     rc = params.coil_radius_m
@@ -609,6 +615,7 @@ class AlarmMerger:
         # Recent samples below the low threshold, (t, xy, s, h, σ_pos) per tick: they join
         # no cluster but tell the joint fit where the objects are not.
         self._quiet: list[tuple[np.ndarray, ...]] = []
+        self._deferred: list[tuple[_Cluster, int, np.ndarray, np.ndarray, float]] = []
         self._alarm_xy: list[tuple[float, float]] = []
         self.repeats = 0
         """Closed peaks dropped as repeat detections of an earlier alarm."""
@@ -754,6 +761,14 @@ class AlarmMerger:
         """Close every open cluster (end of mission, or the robot stops scanning)."""
         closing = list(self._open)
         alarms = self._close(closing)
+        # Objects still vague at the end: the best-located of each group, as they are.
+        pending = sorted(self._deferred, key=lambda d: sigma_radius(d[3]))
+        while pending:
+            c, i, pos, fit_cov, sig = pending.pop(0)
+            if not any(np.hypot(pos[0] - ax, pos[1] - ay) < self.params.duplicate_radius_m
+                       for ax, ay in self._alarm_xy):
+                alarms.append(self._record(c, i, pos, fit_cov, sig))
+        self._deferred = []
         return MergeResult(tuple(alarms), tuple(self._final_zone(a) for a in alarms),
                            self._withdrawn(closing))
 
@@ -796,10 +811,17 @@ class AlarmMerger:
                 np.vstack([xy, qx]), np.concatenate([c.h, qh]), np.concatenate([s, qs]),
                 np.concatenate([pos_sigma, qp]), p, primary=len(s))
             resid = resid[:len(s)]
-            kept_at = [pos for i, pos, _ in peaks if edge[i]]
-            located = [pos for i, pos, _ in peaks if not edge[i]]
+            # A located object whose fit is still vague (σ above max_fit_sigma_m: its
+            # response only partly swept, e.g. the robot stood and the arm idled in front of
+            # it) is pinpointed by the coming passes: like a pass-end peak, it keeps its
+            # provisional zones and waits (``_deferred``), reported at ``flush`` if no later
+            # cluster locates it better.
+            vague = [sigma_radius(fc) > p.max_fit_sigma_m for _, _, fc in peaks]
+            wait = [bool(edge[i]) or v for (i, _, _), v in zip(peaks, vague, strict=True)]
+            kept_at = [o[1] for o, w in zip(peaks, wait, strict=True) if w]
+            located = [o[1] for o, w in zip(peaks, wait, strict=True) if not w]
             c.withdrawn = self._explained_zones(c, xy, s, resid, located, kept_at)
-            for i, pos, fit_cov in peaks:
+            for (i, pos, fit_cov), v in zip(peaks, vague, strict=True):
                 if edge[i]:
                     self.edge_dropped += 1
                     continue
@@ -807,17 +829,30 @@ class AlarmMerger:
                        for ax, ay in self._alarm_xy):
                     self.repeats += 1
                     continue
-                cov = c.cov[i] + pinpoint_covariance(fit_cov, p.pinpoint_sigma_m)
-                sigma = sigma_radius(cov)
-                seq = self.next_seq
-                self.next_seq += 1
-                fix, hdop = c.fix[i]
-                out.append(AlarmRecord(
-                    id=f"{self.robot_id}-{seq}", seq=seq, t=c.t[i], robot_id=self.robot_id,
-                    mission_id=self.mission_id, x=float(pos[0]), y=float(pos[1]),
-                    sigma_m=sigma, cov=(float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])),
-                    signal=float(s[i]), fix_quality=int(fix), hdop=hdop,
-                    radius_m=self._zone_radius(sigma, False), hits=c.hits,
-                ))
-                self._alarm_xy.append((float(pos[0]), float(pos[1])))
+                if v:
+                    self._deferred.append((c, i, pos, fit_cov, float(s[i])))
+                    continue
+                out.append(self._record(c, i, pos, fit_cov, float(s[i])))
         return out
+        return out
+
+    def _record(self, c: _Cluster, i: int, pos: np.ndarray, fit_cov: np.ndarray,
+                signal: float) -> AlarmRecord:
+        """The alarm of an object located at ``pos`` (fit covariance ``fit_cov``) whose
+        strongest sample is the cluster's ``i``-th; drops deferred objects it repeats."""
+        p = self.params
+        cov = c.cov[i] + pinpoint_covariance(fit_cov, p.pinpoint_sigma_m)
+        sigma = sigma_radius(cov)
+        seq = self.next_seq
+        self.next_seq += 1
+        fix, hdop = c.fix[i]
+        self._alarm_xy.append((float(pos[0]), float(pos[1])))
+        self._deferred = [d for d in self._deferred
+                          if np.hypot(*(d[2] - pos)) >= p.duplicate_radius_m]
+        return AlarmRecord(
+            id=f"{self.robot_id}-{seq}", seq=seq, t=c.t[i], robot_id=self.robot_id,
+            mission_id=self.mission_id, x=float(pos[0]), y=float(pos[1]),
+            sigma_m=sigma, cov=(float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])),
+            signal=signal, fix_quality=int(fix), hdop=hdop,
+            radius_m=self._zone_radius(sigma, False), hits=c.hits,
+        )

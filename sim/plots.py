@@ -6,6 +6,8 @@
   with the ME_min floor (3.1);
 - ``footholds_map``: touchdowns over the forbidden-zone map (zones filled, safety discs
   outlined, thesis 3.12), the body track, the field, obstacles and the planned path;
+- ``localization_map``: true vs estimated track (with the swept area) and the position
+  error over distance with the estimator's 3σ (thesis Figs. 6.21/6.29/6.33);
 - ``alarms_map``: the detector's alarms over the true mines and clutter, the touchdowns and
   the ground the robot marked swept (issue 8).
 """
@@ -147,6 +149,60 @@ def alarms_map(world: World, alarms: np.ndarray, feet: np.ndarray, terrain: Any,
     ax.set_title("Alarms, mines, footholds (shaded: swept ground)")
     ax.legend(loc="best", fontsize=7)
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def localization_map(traj: np.ndarray, path: Path, *, planned: list | None = None,
+                     sensor_width_m: float | None = None, world: World | None = None) -> Path:
+    """Left: the true and estimated body tracks over the planned path and, when
+    ``sensor_width_m`` is given, the swept area (true track buffered by half the sensor
+    width, SPEC §4). Right: position error of the estimate against the distance travelled,
+    with the estimator's own 3σ bound and the ±0.02 m requirement (SPEC §1), like thesis
+    Figs. 6.21/6.29/6.33.
+
+    ``traj`` (n, ≥ 9): the ``trajectory.csv`` columns t, x, y, yaw, x_est, y_est, yaw_est,
+    var_x, var_y [m, m², world frame].
+    """
+    from shapely.geometry import LineString
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 5))
+    xy, est = traj[:, 1:3], traj[:, 4:6]
+    if world is not None and world.field is not None:
+        a1.add_patch(MplPolygon(np.asarray(world.field.exterior.coords), fill=False,
+                                ec="0.3", lw=1, ls=":"))
+    if sensor_width_m and len(xy) > 1:
+        swept = LineString(xy).buffer(sensor_width_m / 2)
+        for poly in getattr(swept, "geoms", [swept]):
+            a1.add_patch(MplPolygon(np.asarray(poly.exterior.coords), fc="tab:green",
+                                    ec="none", alpha=0.15))
+        a1.plot([], [], "s", color="tab:green", alpha=0.3, label="swept area")
+    if planned:
+        p = np.asarray(planned)
+        a1.plot(p[:, 0], p[:, 1], "--", color="0.5", lw=1, label="planned path")
+    a1.plot(xy[:, 0], xy[:, 1], "k-", lw=1.2, label="true track")
+    a1.plot(est[:, 0], est[:, 1], "-", color="tab:orange", lw=1, label="estimate")
+    a1.set_aspect("equal")
+    a1.set_xlabel("x east [m]")
+    a1.set_ylabel("y north [m]")
+    a1.set_title("Body track: truth vs estimate")
+    a1.legend(loc="best", fontsize=8)
+    a1.grid(alpha=0.3)
+
+    dist = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    err = np.hypot(*(est - xy).T)
+    three_sigma = 3 * np.sqrt(np.maximum(traj[:, 7] + traj[:, 8], 0.0))
+    a2.plot(dist, err, color="tab:orange", label="position error")
+    if np.any(three_sigma > 0):
+        a2.plot(dist, three_sigma, color="tab:blue", lw=0.8, ls="--", label="3σ (estimator)")
+    a2.axhline(0.02, color="r", lw=1, ls=":", label="±0.02 m requirement")
+    a2.set_xlabel("distance travelled [m]")
+    a2.set_ylabel("error [m]")
+    a2.set_title("Localization error over distance")
+    a2.legend(loc="upper left", fontsize=8)
+    a2.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -66,12 +66,14 @@ this long while the mission still asks for motion."""
 @dataclass
 class DriverOutput:
     """One tick of a mission driver: the gait command, the segment index, whether the mission
-    is complete, and the tracker's stop reason (None = none)."""
+    is complete, the tracker's stop reason (None = none), and whether the robot is walking
+    along a sweeping segment (the part of a survey whose accuracy counts, SPEC §4)."""
 
     command: GaitCommand
     segment: int
     done: bool
     stop_reason: str | None = None
+    sweeping: bool = True
 
 
 class OpenLoopDriver:
@@ -106,7 +108,7 @@ class TrackerDriver:
     def step(self, x: float, y: float, yaw: float, dt: float,
              budget_exceeded: bool = False) -> DriverOutput:
         out = self.tracker.step(x, y, yaw, dt, budget_exceeded=budget_exceeded)
-        return DriverOutput(out.command, out.segment, out.done, out.stop_reason)
+        return DriverOutput(out.command, out.segment, out.done, out.stop_reason, out.sweeping)
 
 
 def _segments_xy(driver: Any) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -263,6 +265,7 @@ def run_scenario(sc: Scenario, out_dir: str | Path, backend: str | None = None,
     events: list[tuple[float, str]] = []
     loc_err: list[float] = []
     transverse: list[float] = []
+    sweeping: list[bool] = []  # per entry of ``transverse``
     unreachable_ticks = 0
     end_reason = "duration"
     start_xy = np.array([sc.start.x, sc.start.y])
@@ -320,9 +323,11 @@ def run_scenario(sc: Scenario, out_dir: str | Path, backend: str | None = None,
             u = b - a
             transverse.append(abs(float(u[0] * (txy - a)[1] - u[1] * (txy - a)[0]))
                               / float(np.linalg.norm(u)))
+            sweeping.append(d.sweeping)
         elif line_dir is not None:
             v = txy - start_xy
             transverse.append(abs(float(line_dir[0] * v[1] - line_dir[1] * v[0])))
+            sweeping.append(True)
         frame = port.read()
         tds = frame.extras.get("touchdowns", ())
         for leg, x, y, z in tds:
@@ -388,6 +393,7 @@ def run_scenario(sc: Scenario, out_dir: str | Path, backend: str | None = None,
         "transverse_error_rms_m": float(np.sqrt(np.mean(np.square(transverse))))
         if transverse else None,
         "transverse_error_max_m": float(np.max(transverse)) if transverse else None,
+        **_sweeping_transverse(np.asarray(transverse), np.asarray(sweeping, bool)),
         "coverage_fraction": _coverage(sc, world, track),
         "mines_found": None,
         "mines_total": len(world.mines),
@@ -429,12 +435,33 @@ def run_scenario(sc: Scenario, out_dir: str | Path, backend: str | None = None,
                                     track, out / "footholds.png",
                                     planned=[s[0] for s in segs] + [segs[-1][1]] if segs else None),
         )]
+        summary["plots"].append(sim_plots.localization_map(
+            np.array([r[:9] for r in traj], dtype=float), out / "localization.png",
+            planned=[s[0] for s in segs] + [segs[-1][1]] if segs else None,
+            sensor_width_m=sc.mission.swath_m if sc.mission.type == "coverage" else None,
+            world=world).name)
         if det is not None:
             summary["plots"].append(sim_plots.alarms_map(
                 world, np.array([[a.x, a.y] for a in alarms]).reshape(-1, 2), fh, tmap, track,
                 out / "alarms.png").name)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _sweeping_transverse(err: np.ndarray, sweeping: np.ndarray) -> dict[str, float | None]:
+    """Transverse error of the true CoG to the path over the *sweeping* ticks only (SPEC §4:
+    the accuracy that decides whether a strip was missed): RMS, max, 95th percentile [m] and
+    the fraction of sweeping time within the ±0.02 m requirement (SPEC §1)."""
+    e = err[sweeping] if len(err) else err
+    if not len(e):
+        return {"sweep_transverse_error_rms_m": None, "sweep_transverse_error_max_m": None,
+                "sweep_transverse_error_p95_m": None, "sweep_within_2cm_fraction": None}
+    return {
+        "sweep_transverse_error_rms_m": float(np.sqrt(np.mean(e**2))),
+        "sweep_transverse_error_max_m": float(np.max(e)),
+        "sweep_transverse_error_p95_m": float(np.percentile(e, 95)),
+        "sweep_within_2cm_fraction": float(np.mean(e <= 0.02)),
+    }
 
 
 def detection_summary(world: World, alarms: list[AlarmRecord], feet: np.ndarray,
