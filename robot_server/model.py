@@ -188,6 +188,17 @@ class SILO6:
         )
         object.__setattr__(self, "legs", legs)
         object.__setattr__(self, "work_volumes", wvs)
+        # Cached per-leg arrays for FK/IK, which run several times per control tick (the
+        # ``hips``/``mount_yaws`` properties build fresh arrays for callers).
+        hips_arr = np.array([leg.hip for leg in legs])
+        yaws = np.array([leg.mount_yaw for leg in legs])
+        object.__setattr__(self, "_hips_arr", hips_arr)
+        object.__setattr__(self, "_hips_cols", tuple(hips_arr[:, k].copy() for k in range(3)))
+        object.__setattr__(self, "_yaws_arr", yaws)
+        object.__setattr__(self, "_q_lo", np.array([self.q1_limits[0], self.q2_limits[0],
+                                                    self.q3_limits[0]]))
+        object.__setattr__(self, "_q_hi", np.array([self.q1_limits[1], self.q2_limits[1],
+                                                    self.q3_limits[1]]))
 
     # ------------------------------------------------------------------ derived geometry
     @property
@@ -214,19 +225,16 @@ class SILO6:
     def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
         """Foot points (..., 6, 3) [m, body frame] from joint angles ``q`` (..., 6, 3) [rad]."""
         q = np.asarray(q, dtype=float)
-        q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
-        r = (
-            self.coxa_length
-            + self.femur_length * np.cos(q2)
-            + self.tibia_length * np.cos(q2 + q3)
-        )
-        z = self.femur_length * np.sin(q2) + self.tibia_length * np.sin(q2 + q3)
-        phi = self.mount_yaws + q1
-        hips = self.hips
+        q2 = q[..., 1]
+        q23 = q2 + q[..., 2]
+        r = self.coxa_length + self.femur_length * np.cos(q2) + self.tibia_length * np.cos(q23)
+        z = self.femur_length * np.sin(q2) + self.tibia_length * np.sin(q23)
+        phi = self._yaws_arr + q[..., 0]
+        hx, hy, hz = self._hips_cols
         out = np.empty(q.shape[:-1] + (3,))
-        out[..., 0] = hips[:, 0] + r * np.cos(phi)
-        out[..., 1] = hips[:, 1] + r * np.sin(phi)
-        out[..., 2] = hips[:, 2] + z - self.foot_radius
+        out[..., 0] = hx + r * np.cos(phi)
+        out[..., 1] = hy + r * np.sin(phi)
+        out[..., 2] = hz + z - self.foot_radius
         return out
 
     def inverse_kinematics(self, feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -238,22 +246,27 @@ class SILO6:
         configuration so a caller always gets finite angles.
         """
         feet = np.asarray(feet, dtype=float)
-        rel = feet - self.hips
-        rel_z = rel[..., 2] + self.foot_radius
-        phi = np.arctan2(rel[..., 1], rel[..., 0])
-        q1 = np.angle(np.exp(1j * (phi - self.mount_yaws)))
-        r = np.hypot(rel[..., 0], rel[..., 1]) - self.coxa_length
+        hx, hy, hz = self._hips_cols
+        rel_x, rel_y = feet[..., 0] - hx, feet[..., 1] - hy
+        rel_z = (feet[..., 2] - hz) + self.foot_radius
+        yaw = np.arctan2(rel_y, rel_x) - self._yaws_arr
+        # Wrapped to (-pi, pi]; equal to np.angle(np.exp(1j * yaw)) without the complex detour.
+        q1 = np.arctan2(np.sin(yaw), np.cos(yaw))
+        r = np.hypot(rel_x, rel_y) - self.coxa_length
         l2, l3 = self.femur_length, self.tibia_length
         d2 = r**2 + rel_z**2
         cos_q3 = (d2 - l2**2 - l3**2) / (2 * l2 * l3)
         reach_ok = np.abs(cos_q3) <= 1.0
-        q3 = -np.arccos(np.clip(cos_q3, -1.0, 1.0))
+        # np.minimum/np.maximum: np.clip's Python wrapper costs more than the clip itself here.
+        q3 = -np.arccos(np.minimum(np.maximum(cos_q3, -1.0), 1.0))
         q2 = np.arctan2(rel_z, r) - np.arctan2(l3 * np.sin(q3), l2 + l3 * np.cos(q3))
-        q = np.stack([q1, q2, q3], axis=-1)
-        lo = np.array([self.q1_limits[0], self.q2_limits[0], self.q3_limits[0]])
-        hi = np.array([self.q1_limits[1], self.q2_limits[1], self.q3_limits[1]])
+        q = np.empty(feet.shape)
+        q[..., 0], q[..., 1], q[..., 2] = q1, q2, q3
+        lo, hi = self._q_lo, self._q_hi
         limits_ok = np.all((q >= lo - 1e-9) & (q <= hi + 1e-9), axis=-1)
-        return np.clip(q, lo, hi), reach_ok & limits_ok
+        np.maximum(q, lo, out=q)
+        np.minimum(q, hi, out=q)
+        return q, reach_ok & limits_ok
 
     def check_work_volumes(self, samples: int = 5) -> list[str]:
         """Problems found when sampling every work volume on a grid (corners included):

@@ -42,7 +42,9 @@ from sim.world import World
 def fit_rigid(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotation R (3, 3) and translation p (3,) minimising Σ |R a_i + p − b_i|² for point
     sets ``a``, ``b`` (n, 3), n >= 3 (Kabsch / Umeyama without scale; det R = +1)."""
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    n = len(a)
+    # = a.mean(axis=0), b.mean(axis=0) (the same sum and division) without mean's overhead.
+    ca, cb = np.add.reduce(a, axis=0) / n, np.add.reduce(b, axis=0) / n
     h = (a - ca).T @ (b - cb)
     u, _, vt = np.linalg.svd(h)
     r = vt.T @ u.T
@@ -127,6 +129,7 @@ class KinematicBackend:
         self._blocked = np.zeros((6, 3))
         self._roll_offset = 0.0
         self._state = "support"
+        self._state_of: dict[bytes, str] = {}  # gait_state per contact pattern (64 at most)
         self._t = 0.0
         self._touchdowns: list[tuple[int, float, float, float]] = []
         self._slides: list[tuple[float, float]] = []
@@ -199,11 +202,12 @@ class KinematicBackend:
 
         # Fit the body on the supporting feet, dropping the ones commanded upwards.
         while True:
-            idx = np.flatnonzero(contact)
-            r, p = self._fit(b[idx], self._feet_w[idx])
+            idx = contact.nonzero()[0]
+            b_i, w_i = b[idx], self._feet_w[idx]
+            r, p = self._fit(b_i, w_i)
             if len(idx) <= 1:
                 break
-            rise = (p + b[idx] @ r.T - self._feet_w[idx])[:, 2]
+            rise = (p + b_i @ r.T - w_i)[:, 2]
             k = int(np.argmax(rise))
             if rise[k] <= self.lift_tol_m:
                 break
@@ -213,7 +217,7 @@ class KinematicBackend:
         self._r_leg, self._p = r, p
 
         # Feet in the air follow the body; touchdown where the path meets the terrain.
-        air = np.flatnonzero(~contact)
+        air = (~contact).nonzero()[0]
         if len(air):
             new_w = p + b[air] @ r.T
             h_new = self.world.height(new_w)
@@ -240,7 +244,10 @@ class KinematicBackend:
         self._contact = contact
         self._t += dt
 
-        state = gait_state(contact)
+        key = contact.tobytes()
+        state = self._state_of.get(key)
+        if state is None:
+            state = self._state_of[key] = gait_state(contact)
         if state != self._state:
             self._state = state
             self._apply_backlash(state)
@@ -290,7 +297,7 @@ class KinematicBackend:
         r = self._r_leg
         if len(a) == 0:
             return r, self._p
-        return r, (w - a @ r.T).mean(axis=0)
+        return r, np.add.reduce(w - a @ r.T, axis=0) / len(a)
 
     def _apply_backlash(self, state: str) -> None:
         roll = 0.0

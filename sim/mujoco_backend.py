@@ -15,9 +15,10 @@ inferred from the planned height), the true pose and the true foot points.
 
 Imperfections (``effects``), each named, seeded and configurable:
 
-- ``sim.effects.Backlash`` (helper B's parameters), applied physically: when the contacts say a
-  tripod has just lifted, the body and its supporting feet slide sideways by ``slide()`` over
-  ``slide_ramp_s`` (the supporting feet slip with it; the encoders see nothing), and while that
+- ``sim.effects.Backlash`` (helper B's parameters), applied physically: when a tripod has just
+  lifted (its feet's contacts open and ``lift_clearance_m`` above the ground), the body and
+  its supporting feet slide sideways by ``slide()`` over ``slide_ramp_s`` (the supporting
+  feet slip with it; the encoders see nothing), and while that
   tripod is in transfer the supporting tripod's middle leg (3 or 4, the most loaded, thesis
   Fig. 6.6) yields vertically by the gear play that tilts the body by ``roll_offset()``: the
   inclinometer sees the roll, the encoders (motor side) do not.
@@ -109,14 +110,26 @@ class MujocoParams:
     - ``hfield_resolution_m`` [m]: largest grid step of the rough-terrain height field;
       ``hfield_tolerance_m`` [m]: largest bilinear interpolation error allowed (the step is
       chosen from the surface's curvature, ``hfield_step``);
-      ``terrain_margin_m`` [m]: how far the height field extends beyond the field polygon
-      and the start.
+      ``terrain_margin_m`` [m]: how far the height field extends beyond the robot's reach
+      from anything it may walk to (field polygon, start, planned path, zones, obstacles).
     - ``obstacle_height_m`` [m]: height of the obstacle prisms.
     - ``slide_ramp_s`` [s]: duration over which a backlash slide takes place.
     - ``settle_s`` [s]: physics time run before t = 0 so the robot starts at rest on its feet.
     - ``lift_clearance_m`` [m]: a foot counts as lifted (and its next contact as a new
       touchdown) once it is this far above the ground; contact flicker at impact is not a
-      new touchdown.
+      new touchdown, and a supporting foot that unloads by less (the over-constrained
+      six-leg stance) is not a tripod lift for the backlash.
+    - ``touchdown_hold``: the leg controller stops a descending leg at the physics step its
+      contact switch closes and holds it there until the next command (SPEC §2 phase 3:
+      descend *until* the sensor fires). Without it the servo keeps driving the foot towards
+      the tick's target, up to one tick of descent (V_3 · 0.1 s = 1 cm) below the contact,
+      and the stiff leg jacks the body up and tilts it off the other feet.
+    - ``touchdown_preload_m`` [m]: the held foot is pressed this far below its touchdown point
+      (as the gait presses landed feet, at most 2 mm): held exactly at first contact (5 N) the
+      switch flickered open, the gait missed the touchdown and drove the foot a full tick
+      down into the ground (on rough ground: the body on two diagonal feet).
+    - ``touchdown_watch_m`` [m]: airborne feet closer than this to the ground are checked at
+      every physics step for the hold (farther ones cannot land within one tick).
     """
 
     model: mjcf.ModelParams = mjcf.ModelParams()
@@ -125,11 +138,14 @@ class MujocoParams:
     contact_threshold_n: float = 5.0
     hfield_resolution_m: float = 0.04
     hfield_tolerance_m: float = 0.0005
-    terrain_margin_m: float = 3.0
+    terrain_margin_m: float = 1.0
     obstacle_height_m: float = 0.4
     slide_ramp_s: float = 0.04
     settle_s: float = 0.3
     lift_clearance_m: float = 0.005
+    touchdown_hold: bool = True
+    touchdown_watch_m: float = 0.03
+    touchdown_preload_m: float = 0.002
 
     def validate(self) -> None:
         self.model.validate()
@@ -154,7 +170,8 @@ class MujocoParams:
             raise ValueError(f"terrain_margin_m must be > 0, got {self.terrain_margin_m}")
         if not self.obstacle_height_m > 0:
             raise ValueError(f"obstacle_height_m must be > 0, got {self.obstacle_height_m}")
-        for name in ("slide_ramp_s", "settle_s", "lift_clearance_m"):
+        for name in ("slide_ramp_s", "settle_s", "lift_clearance_m", "touchdown_watch_m",
+                     "touchdown_preload_m"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -179,8 +196,27 @@ def hfield_step(amplitude_m: float, wavelength_m: float, params: MujocoParams) -
     return float(np.clip(h, 0.005, params.hfield_resolution_m))
 
 
-def _world_bounds(world: World, start_xy: np.ndarray, margin: float) -> tuple[float, ...]:
-    pts = [start_xy.reshape(1, 2)]
+def robot_reach(robot: SILO6) -> float:
+    """Horizontal reach [m] of SILO6's feet from the body centre: the farthest work-volume
+    corner (0.74 m with ``wv_half_x`` = 0.18 m) plus the foot radius."""
+    r = max(
+        float(np.hypot(abs(wv.center_xy[0]) + wv.half_x, abs(wv.center_xy[1]) + wv.half_y))
+        for wv in robot.work_volumes
+    )
+    return r + robot.foot_radius
+
+
+def terrain_bounds(
+    world: World, robot: SILO6, start_xy: np.ndarray, margin: float,
+    path_xy: np.ndarray | None = None,
+) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) [m, world] of the rough-terrain height field: every place the body
+    centre may go — the start, the field polygon, the planned path ``path_xy`` (K, 2) when
+    known, the forbidden zones and obstacles — grown by the robot's reach (``robot_reach``)
+    plus ``margin``, so no foot leaves the height field."""
+    pts = [np.asarray(start_xy, float).reshape(1, 2)]
+    if path_xy is not None:
+        pts.append(np.asarray(path_xy, float).reshape(-1, 2))
     if world.field is not None:
         pts.append(np.asarray(world.field.exterior.coords))
     for z in world.forbidden:
@@ -188,16 +224,19 @@ def _world_bounds(world: World, start_xy: np.ndarray, margin: float) -> tuple[fl
     for o in world.obstacles:
         pts.append(np.asarray(o.exterior.coords))
     p = np.concatenate(pts)
-    lo, hi = p.min(0) - margin, p.max(0) + margin
+    grow = robot_reach(robot) + margin
+    lo, hi = p.min(0) - grow, p.max(0) + grow
     return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
 
 def scene_for_world(
-    world: World, robot: SILO6, params: MujocoParams, start_xy: np.ndarray
+    world: World, robot: SILO6, params: MujocoParams, start_xy: np.ndarray,
+    path_xy: np.ndarray | None = None,
 ) -> tuple[str, np.ndarray | None]:
     """MJCF text of the robot in ``world`` and the height-field data (nrow, ncol) normalised
-    to [0, 1] (None when the terrain is a plane). Row i of the data is y = y0 + i·res, column j
-    is x = x0 + j·res (MuJoCo's hfield layout)."""
+    to [0, 1] (None when the terrain is a plane) over ``terrain_bounds`` (``path_xy`` (K, 2)
+    [m]: the planned path, if known). Row i of the data is y = y0 + i·res, column j is
+    x = x0 + j·res (MuJoCo's hfield layout)."""
     root = ET.fromstring(mjcf.robot_xml(robot, params.model))
     vis = ET.Element("visual")
     ET.SubElement(vis, "headlight", diffuse="0.6 0.6 0.6", ambient="0.3 0.3 0.3",
@@ -224,7 +263,8 @@ def scene_for_world(
     spec = world.terrain.spec
     data = None
     if spec.type == "rough" and spec.amplitude_m > 0:
-        x0, y0, x1, y1 = _world_bounds(world, start_xy, params.terrain_margin_m)
+        x0, y0, x1, y1 = terrain_bounds(world, robot, start_xy, params.terrain_margin_m,
+                                        path_xy)
         res = hfield_step(spec.amplitude_m, spec.wavelength_m, params)
         ncol = int(np.ceil((x1 - x0) / res)) + 1
         nrow = int(np.ceil((y1 - y0) / res)) + 1
@@ -292,6 +332,11 @@ class MujocoBackend:
       None (exact encoders, inclinometer = true roll/pitch, no compass/DGPS).
     - ``seed``: seeds the effects' random draws (MuJoCo itself is deterministic).
     - ``params``: ``MujocoParams``.
+    - ``detector``: a ``sim.detector.DetectorSim`` behind ``command_arm`` (None = no arm).
+    - ``path_xy``: (K, 2) [m, world] the path the body is planned to walk, if known: the
+      rough-terrain height field covers it (``terrain_bounds``); without it, walking farther
+      than ``params.terrain_margin_m`` beyond the field polygon (or the start, without a
+      field) takes the feet off the height field.
     """
 
     def __init__(
@@ -304,6 +349,7 @@ class MujocoBackend:
         seed: int = 0,
         params: MujocoParams | None = None,
         detector: Any = None,
+        path_xy: np.ndarray | None = None,
     ) -> None:
         self.world = world
         self.robot = robot or SILO6()
@@ -321,7 +367,8 @@ class MujocoBackend:
         self._rng = np.random.default_rng(seed)
         start = start or BodyPose(0.0, 0.0)
 
-        xml, hdata = scene_for_world(world, self.robot, self.params, np.array([start.x, start.y]))
+        xml, hdata = scene_for_world(world, self.robot, self.params,
+                                     np.array([start.x, start.y]), path_xy)
         self.model = mujoco.MjModel.from_xml_string(xml)
         if hdata is not None:
             self.model.hfield_data[:] = hdata.ravel()
@@ -369,6 +416,7 @@ class MujocoBackend:
         self._slip_body = np.zeros((6, 3))
         self._yield_leg = -1
         self._yield_dz = 0.0
+        self._hold = np.full((6, 3), np.nan)
         self._apply_ctrl()
         mujoco.mj_forward(m, d)
         if self.params.settle_s > 0:
@@ -376,7 +424,8 @@ class MujocoBackend:
         self._t0 = float(d.time)
         self._contact = self._read_contact()
         self._airborne = np.zeros(6, bool)
-        self._state = gait_state(self._contact)
+        self._air_height = np.zeros(6)
+        self._state = gait_state(~self._airborne)
         self._ramp_left = 0
         self._ramp_step = np.zeros(3)
         self._touchdowns: list[tuple[int, float, float, float]] = []
@@ -427,6 +476,7 @@ class MujocoBackend:
         if q.shape != (6, 3) or not np.isfinite(q).all():
             raise ValueError(f"joint_targets must be a finite (6, 3) array, got {q.shape}")
         self._q_cmd = q.copy()
+        self._hold[:] = np.nan
         self._apply_ctrl()
 
     def command_arm(self, t: np.ndarray, head_body: np.ndarray) -> None:
@@ -446,13 +496,16 @@ class MujocoBackend:
             self._head.sense(self.truth_pose())
         n = max(1, int(round(dt / self.dt_physics)))
         m, d = self.model, self.data
-        watch = bool(self._slip) and bool(self._airborne.any())
+        p = self.params
+        near = self._airborne & (self._air_height < p.touchdown_watch_m)
+        watch = bool(self._airborne.any()) and (bool(self._slip) or
+                                                (p.touchdown_hold and bool(near.any())))
         if self._ramp_left == 0 and not watch:
             mujoco.mj_step(m, d, nstep=n)
         else:
             # Step by step: a backlash slide is under way, or a foot in the air may touch down
-            # and slip at the first step of contact.
-            thr = self.params.contact_threshold_n
+            # (to slip at the first step of contact, and to be held there).
+            thr = p.contact_threshold_n
             for _ in range(n):
                 if self._ramp_left > 0:
                     d.qpos[:3] += self._ramp_step
@@ -461,7 +514,7 @@ class MujocoBackend:
                 if watch:
                     down = np.flatnonzero(self._airborne & (d.sensordata[self._touch_adr] > thr))
                     for leg in down:
-                        self._touch_down(int(leg))
+                        self._touch_down(int(leg), hold=p.touchdown_hold)
                     watch = bool(self._airborne.any())
         self._after_step()
 
@@ -520,32 +573,46 @@ class MujocoBackend:
             if self._yield_leg >= 0:
                 # The play is behind the motor: the encoder reads the motor, not the yield.
                 offsets[self._yield_leg] = q2[self._yield_leg] - q[self._yield_leg]
+        held = ~np.isnan(self._hold[:, 0])
+        targets[held] = self._hold[held]
         self._encoder_offset = offsets
         self.data.ctrl[self._act] = targets.ravel()
 
     def _after_step(self) -> None:
         contact = self._read_contact()
         feet = self.truth_feet()
-        clear = feet[:, 2] - self.world.height(feet) > self.params.lift_clearance_m
+        self._air_height = feet[:, 2] - self.world.height(feet)
+        clear = self._air_height > self.params.lift_clearance_m
         lifted = ~contact & clear & ~self._airborne
         self._airborne |= lifted
         self._slip_body[lifted] = 0.0
         for leg in np.flatnonzero(contact & self._airborne):
             self._touch_down(int(leg))
         self._contact = contact
-        state = gait_state(contact)
+        # The roll method's state from the feet that have *left* the ground: a supporting
+        # foot that merely unloads (< lift_clearance_m, the six-leg stance's redundancy) is
+        # not a tripod lift and triggers no backlash slide.
+        state = gait_state(~self._airborne)
         if state != self._state:
             self._state = state
             self._apply_backlash(state)
         self._apply_ctrl()
 
-    def _touch_down(self, leg: int) -> None:
-        """Record the touchdown of ``leg`` at its true foot point, then let it slip."""
+    def _touch_down(self, leg: int, hold: bool = False) -> None:
+        """Record the touchdown of ``leg`` at its true foot point, let it slip, and with
+        ``hold`` keep its servos at the joint angles of the touchdown until the next
+        command."""
         self._airborne[leg] = False
         foot = self.truth_feet()[leg]
         self._touchdowns.append((leg, *map(float, foot)))
         for slip in self._slip:
             self._slip_foot(leg, slip.offset(self._rng))
+        if hold:
+            feet = self.robot.forward_kinematics(self.data.qpos[self._qadr].reshape(6, 3))
+            feet[leg, 2] -= self.params.touchdown_preload_m
+            q_hold, _ = self.robot.inverse_kinematics(feet)
+            self._hold[leg] = q_hold[leg]
+            self._apply_ctrl()
 
     def _slip_foot(self, leg: int, offset_xy: np.ndarray) -> None:
         """Displace foot ``leg`` by ``offset_xy`` (2,) [m, world] along the ground: its joint

@@ -134,8 +134,26 @@ def build_backend(sc: Scenario, world: World, robot: SILO6, sensors: Any,
         from sim.mujoco_backend import MujocoBackend
 
         return MujocoBackend(world, robot, start, sc.effects, sensors, seed=sc.seed,
-                             detector=detector)
+                             detector=detector, path_xy=planned_path_xy(sc))
     raise ValueError(f"backend must be kinematic or mujoco, got {kind!r}")
+
+
+def planned_path_xy(sc: Scenario) -> np.ndarray:
+    """(K, 2) [m, world] where the mission will take the body, for sizing the MuJoCo height
+    field (coverage stays in ``field``, which the backend covers anyway): the start, a path
+    mission's points, or an open-loop mission's straight line of ``distance_m`` (else
+    ``speed_mps · duration_s``) along yaw + crab angle (turning: a disc of that radius)."""
+    start = np.array([[sc.start.x, sc.start.y]])
+    m = sc.mission
+    if m.type == "path":
+        return np.concatenate([start, np.asarray(m.points, float).reshape(-1, 2)])
+    if m.type == "open_loop":
+        d = m.distance_m if m.distance_m is not None else sc.speed_mps * sc.duration_s
+        if m.yaw_rate_dps != 0.0:
+            return start + d * np.array([[-1.0, -1.0], [1.0, 1.0]])
+        a = math.radians(sc.start.yaw_deg + m.crab_deg)
+        return np.concatenate([start, start + d * np.array([[math.cos(a), math.sin(a)]])])
+    return start
 
 
 def not_yet_used(sc: Scenario) -> list[str]:

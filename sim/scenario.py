@@ -174,7 +174,9 @@ def _obj(v: Any, key: str, allowed: tuple[str, ...]) -> dict:
         raise _err(key or "scenario", f"expected an object, got {type(v).__name__}")
     for k in v:
         if k not in allowed:
-            raise _err(f"{key}.{k}" if key else k,
+            # repr() for odd keys keeps the error on one line (a key may hold a newline).
+            name = k if k.isidentifier() else repr(k)
+            raise _err(f"{key}.{name}" if key else name,
                        f"unknown key (allowed: {', '.join(allowed)})")
     return v
 

@@ -19,13 +19,18 @@ def feet_velocity(points: np.ndarray, twist: np.ndarray) -> np.ndarray:
     """Body-frame velocity (..., 3) [m/s] of world-fixed points (..., 3) when the body moves
     with ``twist`` (vx, vy, vz, wx, wy, wz) [m/s, rad/s]: −(v + ω × p) (3.8, last paragraph)."""
     p = np.asarray(points, dtype=float)
-    wx, wy, wz = float(twist[3]), float(twist[4]), float(twist[5])
+    t0, t1, t2, wx, wy, wz = np.asarray(twist, dtype=float).tolist()
+    if p.ndim == 2:
+        # ω × p written out in plain floats (the gait calls this a few times per tick on
+        # (6, 3) arrays, where numpy's per-call overhead dominates).
+        rows = [(-(t0 + wy * z - wz * y), -(t1 + wz * x - wx * z), -(t2 + wx * y - wy * x))
+                for x, y, z in p.tolist()]
+        return np.array(rows, dtype=float).reshape(p.shape)
     x, y, z = p[..., 0], p[..., 1], p[..., 2]
-    # ω × p written out: np.cross costs more than the rest of a gait step on (6, 3) arrays.
     out = np.empty(p.shape)
-    out[..., 0] = -(twist[0] + wy * z - wz * y)
-    out[..., 1] = -(twist[1] + wz * x - wx * z)
-    out[..., 2] = -(twist[2] + wx * y - wy * x)
+    out[..., 0] = -(t0 + wy * z - wz * y)
+    out[..., 1] = -(t1 + wz * x - wx * z)
+    out[..., 2] = -(t2 + wx * y - wy * x)
     return out
 
 
@@ -40,7 +45,9 @@ def vertical_speed(support: np.ndarray, params: GaitParams, height: float,
     the thesis, whose constant H_m puts feet out of reach on 3 cm RMS rough ground)."""
     if not len(support):
         return 0.0
-    z_pm = -float(np.mean(support[:, 2]))
+    zs = support[:, 2].tolist()
+    # For K < 8 numpy's mean is this sequential sum (its pairwise blocks start at 8).
+    z_pm = -(sum(zs) / len(zs)) if len(zs) < 8 else -float(np.mean(support[:, 2]))
     err = height - z_pm
     if rise_band is not None:
         lo, hi = rise_band
@@ -61,6 +68,29 @@ def inside_volumes(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, z_lo: np.
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
     return ((x >= lo[:, 0] - tol) & (x <= hi[:, 0] + tol) & (y >= lo[:, 1] - tol)
             & (y <= hi[:, 1] + tol) & (z >= z_lo - tol) & (z <= z_hi + tol))
+
+
+def all_inside_volumes(points: np.ndarray | list, bounds: list[tuple[float, ...]],
+                       tol: float = 1e-9, z_pad: float = 0.0) -> bool:
+    """``inside_volumes(...).all()`` for few feet (K, 3), in plain floats: ``bounds`` per
+    foot (x_lo, y_lo, x_hi, y_hi, z_lo, z_hi) [m] (see ``volume_bounds_list``), the vertical
+    range widened by ``z_pad`` [m] on both sides."""
+    pts = points if isinstance(points, list) else np.asarray(points, float).tolist()
+    for (x, y, z), (x0, y0, x1, y1, z0, z1) in zip(pts, bounds, strict=True):
+        if z_pad:
+            z0, z1 = z0 - z_pad, z1 + z_pad
+        if not (x0 - tol <= x <= x1 + tol and y0 - tol <= y <= y1 + tol
+                and z0 - tol <= z <= z1 + tol):
+            return False
+    return True
+
+
+def volume_bounds_list(lo: np.ndarray, hi: np.ndarray, z_lo: np.ndarray,
+                       z_hi: np.ndarray) -> list[tuple[float, ...]]:
+    """Per-foot work-volume bounds (x_lo, y_lo, x_hi, y_hi, z_lo, z_hi) [m] as plain floats
+    for ``all_inside_volumes``."""
+    return [(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(c), float(d))
+            for a, b, c, d in zip(lo, hi, z_lo, z_hi, strict=True)]
 
 
 @dataclass(frozen=True)

@@ -26,11 +26,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robot_server.gait.crab import (
+    all_inside_volumes,
     feet_velocity,
-    inside_volumes,
     levelling_rates,
     plan_lift,
     vertical_speed,
+    volume_bounds_list,
 )
 from robot_server.gait.footholds import FootholdChoice, SearchInput, search_footholds
 from robot_server.gait.params import GaitParams
@@ -110,6 +111,9 @@ class FreeGait:
         self._reach_pts = np.concatenate([c, c + 0.8 * hx, c - 0.8 * hx])
         self._z_lo_pts = np.tile(self._z_lo, 3)
         self._z_hi_pts = np.tile(self._z_hi, 3)
+        self._bounds_cache: dict[bytes, tuple] = {}
+        self._rows6 = volume_bounds_list(self._lo, self._hi, self._z_lo, self._z_hi)
+        self._me_memo: dict[bytes, float] = {}
         self.reset(initial_feet_body)
 
     # ------------------------------------------------------------------ public
@@ -196,16 +200,19 @@ class FreeGait:
         # Last guard: a foot in the air never leaves its work volume (supporting feet are
         # kept inside by the gating above).
         air = ~support
-        out_feet[air, :2] = np.clip(out_feet[air, :2], self._lo[air], self._hi[air])
-        out_feet[air, 2] = np.clip(out_feet[air, 2], self._z_lo[air], self._z_hi[air])
-        self._feet[air] = out_feet[air]
+        if air.any():
+            lo_a, hi_a, zl_a, zh_a, _ = self._bounds(air)
+            out_feet[air, :2] = np.clip(out_feet[air, :2], lo_a, hi_a)
+            out_feet[air, 2] = np.clip(out_feet[air, 2], zl_a, zh_a)
+            self._feet[air] = out_feet[air]
 
         sup_pts = out_feet[support]
         a = (v_cmd / speed) if speed > 1e-9 else np.array([np.cos(command.crab_angle),
                                                           np.sin(command.crab_angle)])
         me, mel = support_margins(sup_pts, a) if support.sum() >= 3 else (-np.inf, -np.inf)
-        kin = kinematic_time(out_feet[support, :2], self._lo[support], self._hi[support],
-                             v_cmd, w_cmd, p)
+        self._me_memo = {np.ascontiguousarray(sup_pts[:, :2]).tobytes(): me}
+        lo_s, hi_s = self._bounds(support)[:2]
+        kin = kinematic_time(out_feet[support, :2], lo_s, hi_s, v_cmd, w_cmd, p)
         rate = abs(w_cmd) if spin else speed
         c_robot = float(rate * min(float(kin.min(initial=TIME_CAP)), TIME_CAP))
         extras = {
@@ -231,10 +238,10 @@ class FreeGait:
 
     # ------------------------------------------------------------------ internals
     def _check_inputs(self, command: GaitCommand, sensed: SensedState, dt: float) -> None:
-        if not (np.isfinite(dt) and dt > 0):
+        if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite value > 0, got {dt}")
         vals = (command.crab_angle, command.speed, command.yaw_rate)
-        if not np.isfinite(vals).all():
+        if not all(math.isfinite(x) for x in vals):
             raise ValueError(f"GaitCommand has a non-finite field: {command}")
         if command.speed < 0:
             raise ValueError(f"GaitCommand.speed must be >= 0, got {command.speed}")
@@ -245,15 +252,39 @@ class FreeGait:
         if np.asarray(sensed.contact).shape != (6,):
             raise ValueError("SensedState.contact must have shape (6,)")
         pose = sensed.pose
-        if not np.isfinite([pose.x, pose.y, pose.z, pose.yaw, sensed.roll, sensed.pitch]).all():
+        if not all(math.isfinite(x) for x in (pose.x, pose.y, pose.z, pose.yaw, sensed.roll,
+                                               sensed.pitch)):
             raise ValueError(f"SensedState has a non-finite pose or attitude: {pose}")
 
     def _support_mask(self) -> np.ndarray:
-        m = np.array([ph == LegPhase.SUPPORT for ph in self._phase])
+        m = [ph == LegPhase.SUPPORT for ph in self._phase]
         if self._tr is not None:
-            for i, leg in enumerate(self._tr.legs):
-                m[leg] = bool(self._tr.landed[i])
-        return m
+            for i, landed in enumerate(self._tr.landed.tolist()):
+                m[self._tr.legs[i]] = landed
+        return np.array(m, dtype=bool)
+
+    def _margin(self, pts: np.ndarray) -> float:
+        """``stability_margin(pts)``, remembered for the support polygon of the last tick's
+        output (the speed gating asks again for the same feet at the next tick)."""
+        key = np.ascontiguousarray(pts[:, :2]).tobytes()
+        me = self._me_memo.get(key)
+        if me is None:
+            me = stability_margin(pts)
+        return me
+
+    def _bounds(self, mask: np.ndarray) -> tuple:
+        """Work-volume walls of the legs in ``mask`` (6,): (lo (K, 2), hi (K, 2), z_lo (K,),
+        z_hi (K,), the same as plain-float rows for ``all_inside_volumes``); cached per mask
+        (at most 64), the gait asks for the same few every tick."""
+        key = mask.tobytes()
+        b = self._bounds_cache.get(key)
+        if b is None:
+            lo, hi, zl, zh = self._lo[mask], self._hi[mask], self._z_lo[mask], self._z_hi[mask]
+            for a in (lo, hi, zl, zh):
+                a.flags.writeable = False
+            b = (lo, hi, zl, zh, volume_bounds_list(lo, hi, zl, zh))
+            self._bounds_cache[key] = b
+        return b
 
     def _lift(self, tripod: int, t: float) -> None:
         legs = TRIPODS[tripod]
@@ -469,12 +500,11 @@ class FreeGait:
         feet = self._feet
         nxt = feet + feet_velocity(feet, twist) * dt
         # Kinematic travel C of the robot (eq. 3.17) and the feet's next positions.
-        kin = kinematic_time(feet[support, :2], self._lo[support], self._hi[support],
-                             twist[:2], float(twist[5]), p)
+        lo_s, hi_s, _, _, rows = self._bounds(support)
+        kin = kinematic_time(feet[support, :2], lo_s, hi_s, twist[:2], float(twist[5]), p)
         if kin.size and (kin.min() <= 0.0):
             return StopReason.KINEMATIC
-        if not inside_volumes(nxt[support], self._lo[support], self._hi[support],
-                              self._z_lo[support], self._z_hi[support], tol=1e-6).all():
+        if not all_inside_volumes(nxt[support], rows, tol=1e-6):
             return StopReason.KINEMATIC
         tr = self._tr
         if tr is not None and tr.stage in ("move", "descend"):
@@ -485,14 +515,13 @@ class FreeGait:
             pts_n = pts + feet_velocity(pts, twist) * dt
             # A target still ahead of its volume comes in with the motion; one inside must not
             # be carried out of the far side.
-            lo, hi = self._lo[legs], self._hi[legs]
-            zl, zh = self._z_lo[legs] - 1.0, self._z_hi[legs] + 1.0
-            leaving = (inside_volumes(pts, lo, hi, zl, zh)
-                       & ~inside_volumes(pts_n, lo, hi, zl, zh))
-            if leaving.any():
-                return StopReason.KINEMATIC
+            for leg, q0, q1 in zip(legs, pts.tolist(), pts_n.tolist(), strict=True):
+                row = [self._rows6[leg]]
+                if (all_inside_volumes([q0], row, z_pad=1.0)
+                        and not all_inside_volumes([q1], row, z_pad=1.0)):
+                    return StopReason.KINEMATIC
         if support.sum() >= 3:
-            me_now = stability_margin(feet[support])
+            me_now = self._margin(feet[support])
             me_next = stability_margin(nxt[support])
             if me_next <= p.me_min and me_next < me_now + 1e-12:
                 return StopReason.STABILITY
@@ -505,20 +534,19 @@ class FreeGait:
         sup = self._feet[support]
         if not len(sup):
             return
-        lo, hi = self._lo[support], self._hi[support]
-        zl, zh = self._z_lo[support], self._z_hi[support]
+        rows = self._bounds(support)[4]
         trial = twist.copy()
         band = None
         if self._hip_band is not None:
             band = (self._hip_band[0] - sensed.pose.z, self._hip_band[1] - sensed.pose.z)
         trial[2] = vertical_speed(sup, p, self._height, band)
         nxt = sup + feet_velocity(sup, trial) * dt
-        if inside_volumes(nxt, lo, hi, zl, zh).all():
+        if all_inside_volumes(nxt, rows):
             twist[2] = trial[2]
         trial = twist.copy()
         trial[3], trial[4] = levelling_rates(sensed.roll, sensed.pitch, p)
         nxt = sup + feet_velocity(sup, trial) * dt
-        if inside_volumes(nxt, lo, hi, zl, zh).all():
+        if all_inside_volumes(nxt, rows):
             twist[3], twist[4] = trial[3], trial[4]
 
     def _move_feet(self, twist: np.ndarray, support: np.ndarray, dt: float) -> None:
@@ -541,7 +569,9 @@ class FreeGait:
                     # Phase 1: world-vertical lift at V_1; stops horizontally at the walls.
                     q = feet[leg] + ground[leg]
                     q[2] = min(feet[leg, 2] + p.lift_speed * dt, tr.lift_z[k])
-                    q[:2] = np.clip(q[:2], self._lo[leg], self._hi[leg])
+                    x0, y0, x1, y1 = self._rows6[leg][:4]
+                    q[0] = min(max(float(q[0]), x0), x1)  # np.clip in plain floats
+                    q[1] = min(max(float(q[1]), y0), y1)
                     new[leg] = q
                 elif ph == LegPhase.WAIT and tr.stage in ("lift", "search"):
                     new[leg] = feet[leg]  # waits in the body frame for the tripod (3.6.2)
@@ -574,13 +604,12 @@ class FreeGait:
 
 def _finite(x: float) -> float:
     """Margins as finite numbers: −inf (no support area) becomes −1 m, +inf becomes TIME_CAP."""
-    if np.isnan(x):
+    x = float(x)
+    if math.isnan(x) or x == -math.inf:
         return -1.0
-    if x == -np.inf:
-        return -1.0
-    if x == np.inf:
+    if x == math.inf:
         return TIME_CAP
-    return float(x)
+    return x
 
 
 __all__ = ["FreeGait", "GaitMode"]

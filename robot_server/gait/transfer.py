@@ -41,7 +41,7 @@ def is_straight(v: np.ndarray, omega: float) -> bool:
     w = abs(float(omega))
     if w < _EPS_W:
         return True
-    return float(np.hypot(v[0], v[1])) > MAX_TURN_RADIUS * w
+    return float(np.hypot(float(v[0]), float(v[1]))) > MAX_TURN_RADIUS * w
 
 
 def work_volume_bounds(robot: SILO6) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -87,8 +87,11 @@ def time_to_wall(
     p = np.asarray(points, dtype=float)[..., :2]
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     v = np.asarray(v, dtype=float)[:2]
+    straight = is_straight(v, omega)
+    if straight and p.ndim == 2 and lo.shape == p.shape and hi.shape == p.shape and len(p) <= 16:
+        return _time_to_wall_straight_rows(p, lo, hi, v)
     inside = np.all((p >= lo - 1e-12) & (p <= hi + 1e-12), axis=-1)
-    if is_straight(v, omega):
+    if straight:
         # Per axis the ground moves at −v: the wall ahead of that motion is hit first.
         t = np.full(p.shape[:-1], TIME_CAP)
         for axis in (0, 1):
@@ -125,6 +128,32 @@ def time_to_wall(
     leaving = ~np.all((probe >= lo - 1e-15) & (probe <= hi + 1e-15), axis=-1)
     psi = np.where(inside & ~leaving, psi, 0.0)
     return np.minimum(psi / abs(omega), TIME_CAP)
+
+
+def _time_to_wall_straight_rows(
+    p: np.ndarray, lo: np.ndarray, hi: np.ndarray, v: np.ndarray
+) -> np.ndarray:
+    """``time_to_wall`` for a straight translation and a few points (K, 2) with their own
+    boxes (K, 2), in plain floats (the same IEEE operations as the array version, which the
+    gait otherwise pays numpy's per-call overhead for several times per tick)."""
+    ux, uy = -float(v[0]), -float(v[1])
+    out = []
+    for (px, py), (x0, y0), (x1, y1) in zip(p.tolist(), lo.tolist(), hi.tolist(), strict=True):
+        if not (px >= x0 - 1e-12 and px <= x1 + 1e-12 and py >= y0 - 1e-12
+                and py <= y1 + 1e-12):
+            out.append(0.0)
+            continue
+        t = TIME_CAP
+        if ux > 1e-15:
+            t = min(t, (x1 - px) / ux)
+        elif ux < -1e-15:
+            t = min(t, (x0 - px) / ux)
+        if uy > 1e-15:
+            t = min(t, (y1 - py) / uy)
+        elif uy < -1e-15:
+            t = min(t, (y0 - py) / uy)
+        out.append(t if t > 0.0 else 0.0)
+    return np.array(out, dtype=float)
 
 
 def kinematic_time(

@@ -10,7 +10,7 @@ from mujoco_scripts import DT, ROBOT, command_feet, lift_tripod, place_foot, tri
 from robot_server.model import TRIPODS
 from robot_server.port import BodyPose, HardwarePort
 from sim.effects import Backlash, FootSlip
-from sim.mujoco_backend import LegCompliance, MujocoBackend, MujocoParams
+from sim.mujoco_backend import LegCompliance, MujocoBackend, MujocoParams, robot_reach
 from sim.world import TerrainSpec, World
 
 ROUGH = TerrainSpec("rough", amplitude_m=0.04, wavelength_m=1.0, seed=7)
@@ -55,13 +55,29 @@ def test_terrain_surface_is_the_world_height(terrain: TerrainSpec) -> None:
     w = World.build(terrain=terrain, field=[[0, 0], [3, 0], [3, 3], [0, 3]])
     b = MujocoBackend(w)
     rng = np.random.default_rng(3)
-    pts = rng.uniform(-2.0, 5.0, (40, 2))
+    # The height field spans the field grown by the robot's reach (0.77 m) and a 1 m margin.
+    pts = rng.uniform(-1.5, 4.5, (40, 2))
     geomid = np.zeros(1, np.int32)
     for p in pts:
         dist = mujoco.mj_ray(b.model, b.data, np.array([p[0], p[1], 3.0]),
                              np.array([0.0, 0.0, -1.0]), WORLD_GEOMS, 1, -1, geomid)
         # Height field: bilinear cells of 2 cm over a surface of 1 m wavelength: < 2 mm.
         assert abs((3.0 - dist) - float(w.height(p))) < 2e-3
+
+
+def test_height_field_covers_the_planned_path_plus_the_robots_reach() -> None:
+    """A foot never leaves the terrain: the height field spans the start and the planned path
+    grown by the farthest work-volume corner (hypot(0.42 + 0.18, 0.38 + 0.06) = 0.744 m, plus
+    the 0.025 m foot) and ``terrain_margin_m``."""
+    assert robot_reach(ROBOT) == pytest.approx(np.hypot(0.60, 0.44) + 0.025, abs=1e-9)
+    path = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 1.5]])
+    b = MujocoBackend(World.build(terrain=ROUGH), path_xy=path)
+    m = b.model
+    centre = m.geom_pos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "terrain")][:2]
+    half = m.hfield_size[0][:2]
+    grow = robot_reach(ROBOT) + MujocoParams().terrain_margin_m
+    np.testing.assert_array_less(centre - half, path.min(0) - grow + 1e-9)
+    np.testing.assert_array_less(path.max(0) + grow - 1e-9, centre + half)
 
 
 def test_obstacles_are_solid_prisms_over_their_polygons() -> None:
@@ -103,6 +119,36 @@ def test_touchdown_is_detected_where_the_ground_is_not_where_it_was_planned() ->
     assert frame.contact[0]
     (leg, x, y, z), = [t for t in frame.extras["touchdowns"] if t[0] == 0]
     assert abs(z - float(w.height(np.array([x, y])))) < 3e-3
+
+
+@pytest.mark.parametrize("hold", [True, False], ids=["hold", "no_hold"])
+def test_a_landing_tripod_stops_at_its_contacts_and_keeps_the_other_down(hold: bool) -> None:
+    """SPEC §2 phase 3: a leg descends *until* its contact switch fires. A tripod lifted
+    5.5 cm descends 1 cm per 0.1 s tick, so its feet meet the ground mid-tick. With the
+    touchdown hold (default) the legs stop there (pressed 2 mm): the body rises < 2.5 mm and
+    all six feet stay in contact. Without it the servos drive the feet on to the tick's
+    target, up to 1 cm into the ground: the stiff legs jack the body up by > 4 mm and the
+    other tripod comes off the ground (the cause of 2-foot ticks on rough ground)."""
+    b = MujocoBackend(World.build(), params=MujocoParams(touchdown_hold=hold))
+    legs = list(TRIPODS[0])
+    feet = ROBOT.nominal_feet()
+    for _ in range(6):
+        feet[legs, 2] += 0.055 / 6
+        frame = command_feet(b, feet)
+    z_up = frame.truth.z
+    for _ in range(8):
+        if frame.contact[legs].all():
+            break
+        feet[[leg for leg in legs if not frame.contact[leg]], 2] -= 0.01
+        frame = command_feet(b, feet)
+    assert frame.contact[legs].all()
+    rise = frame.truth.z - z_up
+    if hold:
+        assert rise < MujocoParams().touchdown_preload_m + 0.0005, rise
+        assert frame.contact.all()
+    else:
+        assert rise > 0.004, rise
+        assert not frame.contact[list(TRIPODS[1])].any()
 
 
 def test_feet_land_within_1cm_of_the_planned_foothold_without_slip() -> None:

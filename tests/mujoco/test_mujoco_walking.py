@@ -59,18 +59,27 @@ def test_crab_gait_walks_3m_on_flat_ground_and_lands_where_planned() -> None:
     # Straight ahead: without imperfections the body stays within 3 cm of its line.
     assert abs(frame.truth.y) < 0.03 and abs(frame.truth.yaw) < 0.02
     # Every touchdown the gait saw lands within 1 cm (horizontally) of where it planned it.
-    assert len(pairs) >= 60  # ≥ 10 tripod transfers over 3 m
+    # How many: in the alternating crab gait each tripod supports the body through one
+    # work-volume stroke (2 wv_half_x = 0.36 m) per cycle of two transfers, so the body
+    # advances wv_half_x = 0.18 m per transfer (docs/gait.md: a 7.41 s cycle at 50 mm/s is
+    # 0.185 m per transfer): 3.0 m / 0.18 m = 16.7 transfers × 3 feet = 50 touchdowns. ±1
+    # transfer (3 touchdowns): the walk starts from the nominal stance (feet mid-volume, the
+    # first stroke half as long) and stops wherever x = 3 m falls within a transfer.
+    transfers = 3.0 / ROBOT.wv_half_x
+    assert 3 * (np.floor(transfers) - 1) <= len(pairs) <= 3 * (np.ceil(transfers) + 1), len(pairs)
     err = [np.hypot(td.position[0] - x, td.position[1] - y) for td, (x, y, _) in pairs]
     assert max(err) < 0.01, max(err)
 
 
-@pytest.mark.xfail(strict=True, reason="FreeGait finds no valid foothold on rough ground "
-                   "(stops after 0.06 m; the kinematic backend shows the same)")
 def test_crab_gait_walks_3m_on_rough_ground() -> None:
+    """Random rough ground, amplitude 0.03 m (issue 3): the height field covers the planned
+    3 m path plus the robot's reach, and the legs stop at their contact switches (touchdown
+    hold), so the body is always on >= 3 feet with the CoM inside them."""
     world = World.build(terrain=TerrainSpec("rough", amplitude_m=0.03, wavelength_m=1.0, seed=4))
-    loop = GaitLoop(MujocoBackend(world, seed=4), world)
+    loop = GaitLoop(MujocoBackend(world, seed=4, path_xy=np.array([[0.0, 0.0], [3.0, 0.0]])),
+                    world)
     x0 = loop.frame.truth.x
-    # Stop early when stuck (no 0.2 m in the first 15 s) so the known failure costs little.
+    # Stop early when stuck (no 0.2 m in the first 15 s) so a failure costs little.
     recs, _, frame = walk(loop, GaitCommand(speed=0.05),
                           lambda f: f.truth.x - x0 >= 3.0 or (f.t > 15 and f.truth.x - x0 < 0.2),
                           max_s=120.0)

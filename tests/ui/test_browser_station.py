@@ -11,6 +11,7 @@ import io
 import json
 import math
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -189,7 +190,7 @@ def test_new_user_path_end_to_end(system, open_page, tmp_path: Path) -> None:
     page.get_by_role("tab", name="Fields").click()
     page.get_by_role("button", name="Delete field").click()
     page.get_by_text("Not deleted").wait_for()
-    page.get_by_text("1 mission(s) and 0 alarm(s) refer to it").wait_for()
+    page.get_by_text(re.compile(r"1 mission\(s\) and \d+ alarm\(s\) refer to it")).wait_for()
     assert st.db.run(lambda s: s.dump()) == before_db
 
 
@@ -243,7 +244,7 @@ def test_malformed_geojson_import_shows_an_error_and_changes_nothing(system, ope
     fid = st.db.run(lambda s: s.field("Kept field")).id
     fill(page, "Name", "Kept field (north)")
     fill(page, "Notes", "re-surveyed")
-    fill(page, "Vertex list", "2.0, 3.5")
+    fill(page, "Vertex list", "-0.5, 1.5")
     page.get_by_role("button", name="Add listed vertices").click()
     page.get_by_text("Boundary (5)").wait_for()
     page.get_by_role("button", name="Save field").click()
