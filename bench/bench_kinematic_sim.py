@@ -12,6 +12,10 @@ Runs, each from a standing start, crab gait straight ahead at the nominal 0.05 m
 3. ``rough + gait``: the same on rough terrain (RMS 0.02 m, wavelength 1.5 m).
 4. ``flat + gait + sensors + ekf``: with the sensor suite and the EKF localizer.
 
+Wall-clock times include waiting for a core on a shared machine, so each run also reports its
+process CPU time per tick and the real-time factor on CPU time (``cpu_ms``, ``cpu_rtf``): the
+figure that does not depend on the load. The target is checked on both.
+
 ``python bench/bench_kinematic_sim.py [--seconds 120]`` prints a table and writes
 ``bench/results/bench_kinematic_sim.json``.
 """
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -46,14 +51,17 @@ def backend_only(seconds: float) -> dict:
     kb = KinematicBackend(World.build())
     q = kb.read().joint_angles
     n = int(round(seconds / DT))
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for _ in range(n):
         kb.command(q)
         kb.step(DT)
         kb.read()
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     return {"run": "backend only (standing)", "sim_s": n * DT, "wall_s": wall,
-            "rtf": n * DT / wall, "backend_ms": 1e3 * wall / n, "gait_ms": 0.0, "ik_ms": 0.0,
+            "rtf": n * DT / wall, "cpu_ms": 1e3 * cpu / n, "cpu_rtf": n * DT / cpu,
+            "backend_ms": 1e3 * wall / n, "gait_ms": 0.0, "ik_ms": 0.0,
             "other_ms": 0.0, "distance_m": 0.0}
 
 
@@ -75,6 +83,7 @@ def walk(seconds: float, terrain: TerrainSpec, label: str, ekf: bool = False) ->
     n = int(round(seconds / DT))
     t_backend = t_gait = t_ik = t_other = 0.0
     pc = time.perf_counter
+    c_start = time.process_time()
     t_start = pc()
     for _ in range(n):
         t0 = pc()
@@ -94,7 +103,9 @@ def walk(seconds: float, terrain: TerrainSpec, label: str, ekf: bool = False) ->
         t_ik += t3 - t2
         t_backend += t4 - t3
     wall = pc() - t_start
+    cpu = time.process_time() - c_start
     return {"run": label, "sim_s": n * DT, "wall_s": wall, "rtf": n * DT / wall,
+            "cpu_ms": 1e3 * cpu / n, "cpu_rtf": n * DT / cpu,
             "backend_ms": 1e3 * t_backend / n, "gait_ms": 1e3 * t_gait / n,
             "ik_ms": 1e3 * t_ik / n, "other_ms": 1e3 * t_other / n,
             "distance_m": float(frame.truth.x)}
@@ -111,19 +122,26 @@ def main() -> None:
              "rough + gait"),
         walk(a.seconds, TerrainSpec("flat"), "flat + gait + sensors + ekf", ekf=True),
     ]
-    print(f"{'run':32s} {'sim s':>6s} {'wall s':>7s} {'RTF':>7s} {'backend':>8s} {'gait':>7s} "
-          f"{'IK':>6s} {'other':>6s} {'dist m':>7s}   (ms per 0.1 s tick)")
+    print(f"{'run':32s} {'sim s':>6s} {'wall s':>7s} {'RTF':>6s} {'CPU ms':>7s} {'CPU RTF':>8s} "
+          f"{'backend':>8s} {'gait':>7s} {'IK':>6s} {'other':>6s} {'dist m':>7s}"
+          f"   (ms per 0.1 s tick; split = wall)")
     for r in rows:
-        print(f"{r['run']:32s} {r['sim_s']:6.0f} {r['wall_s']:7.2f} {r['rtf']:7.0f} "
+        print(f"{r['run']:32s} {r['sim_s']:6.0f} {r['wall_s']:7.2f} {r['rtf']:6.0f} "
+              f"{r['cpu_ms']:7.3f} {r['cpu_rtf']:8.0f} "
               f"{r['backend_ms']:8.3f} {r['gait_ms']:7.3f} {r['ik_ms']:6.3f} "
               f"{r['other_ms']:6.3f} {r['distance_m']:7.2f}")
     ok = rows[1]["rtf"] >= TARGET_RTF
-    print(f"target: flat + gait >= {TARGET_RTF:.0f}x real time: {'met' if ok else 'NOT met'} "
-          f"({rows[1]['rtf']:.0f}x); backend alone {rows[0]['rtf']:.0f}x")
+    ok_cpu = rows[1]["cpu_rtf"] >= TARGET_RTF
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"target: flat + gait >= {TARGET_RTF:.0f}x real time: wall {'met' if ok else 'NOT met'} "
+          f"({rows[1]['rtf']:.0f}x), CPU time {'met' if ok_cpu else 'NOT met'} "
+          f"({rows[1]['cpu_rtf']:.0f}x); backend alone {rows[0]['rtf']:.0f}x; "
+          f"load average {load:.1f} on {os.cpu_count()} CPUs")
     out = ROOT / "bench" / "results" / "bench_kinematic_sim.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
         "benchmark": "kinematic_sim", "target_rtf": TARGET_RTF, "target_met": ok,
+        "target_met_cpu": ok_cpu, "load_average": load, "cpus": os.cpu_count(),
         "python": platform.python_version(), "machine": platform.machine(), "runs": rows,
     }, indent=2) + "\n")
     print(f"wrote {out.relative_to(ROOT)}")

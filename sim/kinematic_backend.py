@@ -61,7 +61,7 @@ def _det3(m: np.ndarray) -> float:
 
 def euler_zyx(r: np.ndarray) -> tuple[float, float, float]:
     """(roll, pitch, yaw) [rad] of a rotation R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    pitch = float(-np.arcsin(np.clip(r[2, 0], -1.0, 1.0)))
+    pitch = float(-np.arcsin(min(max(float(r[2, 0]), -1.0), 1.0)))  # clip, in plain floats
     return float(np.arctan2(r[2, 1], r[2, 2])), pitch, float(np.arctan2(r[1, 0], r[0, 0]))
 
 

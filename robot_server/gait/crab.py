@@ -85,12 +85,32 @@ def all_inside_volumes(points: np.ndarray | list, bounds: list[tuple[float, ...]
     return True
 
 
+def moves_inside_volumes(points: list, twist: np.ndarray, dt: float,
+                         bounds: list[tuple[float, ...]], tol: float = 1e-9) -> bool:
+    """True when world-fixed feet ``points`` [[x, y, z], ...] (K) [m, body frame] stay inside
+    their work volumes (``bounds`` as in ``all_inside_volumes``) after ``dt`` [s] of body
+    ``twist``: ``all_inside_volumes(p + feet_velocity(p, twist)·dt)`` in one plain-float pass
+    (the same operations in the same order)."""
+    t0, t1, t2, wx, wy, wz = np.asarray(twist, dtype=float).tolist()
+    for (x, y, z), (x0, y0, x1, y1, z0, z1) in zip(points, bounds, strict=True):
+        nx = x + -(t0 + wy * z - wz * y) * dt
+        ny = y + -(t1 + wz * x - wx * z) * dt
+        nz = z + -(t2 + wx * y - wy * x) * dt
+        if not (x0 - tol <= nx <= x1 + tol and y0 - tol <= ny <= y1 + tol
+                and z0 - tol <= nz <= z1 + tol):
+            return False
+    return True
+
+
 def volume_bounds_list(lo: np.ndarray, hi: np.ndarray, z_lo: np.ndarray,
                        z_hi: np.ndarray) -> list[tuple[float, ...]]:
     """Per-foot work-volume bounds (x_lo, y_lo, x_hi, y_hi, z_lo, z_hi) [m] as plain floats
     for ``all_inside_volumes``."""
     return [(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(c), float(d))
             for a, b, c, d in zip(lo, hi, z_lo, z_hi, strict=True)]
+
+
+_TRIPOD_IDX = tuple(np.array(t) for t in TRIPODS)
 
 
 @dataclass(frozen=True)
@@ -119,9 +139,10 @@ def plan_lift(
     never locks itself in place. ``feet`` (6, 3) body frame; ``lo``/``hi`` (6, 2) walls.
     """
     kin = kinematic_time(feet[:, :2], lo, hi, v, omega, params)
-    k_trip = [float(kin[list(t)].min()) for t in TRIPODS]
-    me_other = [stability_margin(feet[list(TRIPODS[1 - i])]) for i in (0, 1)]
-    x = int(np.argmin(k_trip))
+    kin_l = kin.tolist()
+    k_trip = [min(kin_l[i] for i in t) for t in TRIPODS]
+    me_other = [stability_margin(feet[_TRIPOD_IDX[1 - i]]) for i in (0, 1)]
+    x = 1 if k_trip[1] < k_trip[0] else 0  # np.argmin: the first of equal minima
     speed = float(np.hypot(*v))
     if (spin or speed < 1e-9) and last is not None:
         x = 1 - int(last)

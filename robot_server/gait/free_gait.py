@@ -29,6 +29,7 @@ from robot_server.gait.crab import (
     all_inside_volumes,
     feet_velocity,
     levelling_rates,
+    moves_inside_volumes,
     plan_lift,
     vertical_speed,
     volume_bounds_list,
@@ -540,13 +541,12 @@ class FreeGait:
         if self._hip_band is not None:
             band = (self._hip_band[0] - sensed.pose.z, self._hip_band[1] - sensed.pose.z)
         trial[2] = vertical_speed(sup, p, self._height, band)
-        nxt = sup + feet_velocity(sup, trial) * dt
-        if all_inside_volumes(nxt, rows):
+        pts = sup.tolist()
+        if moves_inside_volumes(pts, trial, dt, rows):
             twist[2] = trial[2]
         trial = twist.copy()
         trial[3], trial[4] = levelling_rates(sensed.roll, sensed.pitch, p)
-        nxt = sup + feet_velocity(sup, trial) * dt
-        if all_inside_volumes(nxt, rows):
+        if moves_inside_volumes(pts, trial, dt, rows):
             twist[3], twist[4] = trial[3], trial[4]
 
     def _move_feet(self, twist: np.ndarray, support: np.ndarray, dt: float) -> None:
