@@ -28,8 +28,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
+
 from robot_server.controller import Controller  # noqa: E402
 from robot_server.gait.types import GaitCommand  # noqa: E402
+from robot_server.model import SILO6  # noqa: E402
 from sim.kinematic_backend import KinematicBackend  # noqa: E402
 from sim.mujoco_backend import MujocoBackend  # noqa: E402
 from sim.mujoco_walk import GaitLoop  # noqa: E402
@@ -56,7 +59,9 @@ def physics_only(seconds: float, terrain: TerrainSpec, label: str) -> dict:
 
 def walk(seconds: float, terrain: TerrainSpec, label: str) -> dict:
     world = World.build(terrain=terrain)
-    b = MujocoBackend(world, seed=1)
+    # The planned path (straight ahead at the nominal speed) sizes the rough height field.
+    reach = 1.2 * seconds * SILO6().nominal_body_speed
+    b = MujocoBackend(world, seed=1, path_xy=np.array([[0.0, 0.0], [reach, 0.0]]))
     loop = GaitLoop(b, world)
     x0 = b.read().truth.x
     n = int(round(seconds / DT))

@@ -62,7 +62,9 @@ class AlarmParams:
       candidates per cluster; ``min_delta_chi2`` > 0 the rise of χ² (in units of the reduced
       χ²) without an object below which its neighbours explain its samples;
       ``max_fit_sigma_m`` > 0 [m]: an object the fit locates worse than this waits for the
-      coming passes (pinpointing) before it becomes an alarm.
+      coming passes (pinpointing) before it becomes an alarm; ``candidate_separation_m`` > 0
+      [m] the closest two candidate objects may lie (the model test, not this distance,
+      decides whether both are real).
     """
 
     threshold: float = 1.0
@@ -89,6 +91,7 @@ class AlarmParams:
     max_objects: int = 8
     min_delta_chi2: float = 50.0
     max_fit_sigma_m: float = 0.012
+    candidate_separation_m: float = 0.06
 
     def validate(self) -> None:
         """Raise ValueError naming the first parameter out of bounds."""
@@ -101,7 +104,8 @@ class AlarmParams:
             raise ValueError(f"fit_support must be in (0, 1), got {self.fit_support}")
         for name in ("link_radius_m", "close_after_s", "peak_radius_m", "separation_m",
                      "object_radius_m", "coil_radius_m", "nominal_head_height_m",
-                     "noise_sigma", "max_depth_m", "min_delta_chi2", "max_fit_sigma_m"):
+                     "noise_sigma", "max_depth_m", "min_delta_chi2", "max_fit_sigma_m",
+                     "candidate_separation_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("duplicate_radius_m", "k_sigma", "safety_margin_m",
@@ -499,7 +503,8 @@ def _initial_objects(xy: np.ndarray, h: np.ndarray, s: np.ndarray, params: Alarm
     """Candidate objects for ``joint_fit`` from ``peel_peaks`` (every residual maximum ≥ τ,
     even those a neighbour could explain: the model test decides): peak sample indices,
     positions (K, 2), amplitudes and depths (from the linearised fit where it converged)."""
-    cand = replace(params, residual_fraction=0.0)
+    cand = replace(params, residual_fraction=0.0,
+                   separation_m=min(params.separation_m, params.candidate_separation_m))
     peaks, _ = peel_peaks(xy, s, cand)
     rc = params.coil_radius_m
     h0 = float(np.median(h))

@@ -76,6 +76,14 @@ class TrackingParams:
     - ``connector_turn``: with "crab", turn toward the next swath while walking the
       connector (True) or keep the heading and spin at the next swath's start (False).
     - ``crab_connector_max_m`` [m] (> 0): transits longer than this always use "spin".
+    - ``recovery_enter_m`` [m] (>= 0; 0 = off, the thesis): beyond the thesis, when a spin at a
+      segment start ends with |e| above this (the spinning gait does not turn exactly about
+      the CoG), the body first walks straight sideways to the line (approach angle ∓π/2, the
+      gait is omnidirectional) without advancing, instead of closing the gap along the swath.
+    - ``recovery_exit_m`` [m] (> 0, < ``recovery_enter_m``): the sideways walk ends below it
+      and the crab law (7.5) takes over.
+    - ``recovery_approach`` [rad] in (0, π/2]: the approach angle |β| of that walk; π/2 walks
+      straight sideways (not sweeping), less also advances along the swath (sweeping).
     """
 
     speed: float = 0.05
@@ -89,6 +97,9 @@ class TrackingParams:
     connector_mode: str = "spin"
     connector_turn: bool = True
     crab_connector_max_m: float = 2.0
+    recovery_enter_m: float = 0.0
+    recovery_exit_m: float = 0.003
+    recovery_approach: float = math.pi / 2
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad parameter."""
@@ -97,6 +108,23 @@ class TrackingParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.recovery_enter_m, (int, float))
+                and math.isfinite(self.recovery_enter_m) and self.recovery_enter_m >= 0):
+            raise ValueError(
+                f"recovery_enter_m: must be a finite number >= 0, got {self.recovery_enter_m!r}"
+            )
+        if self.recovery_enter_m > 0 and not (
+            isinstance(self.recovery_exit_m, (int, float))
+            and 0 < self.recovery_exit_m < self.recovery_enter_m
+        ):
+            raise ValueError(
+                f"recovery_exit_m: must be in (0, recovery_enter_m = {self.recovery_enter_m}) m,"
+                f" got {self.recovery_exit_m!r}"
+            )
+        if not (0 < self.recovery_approach <= math.pi / 2 + 1e-12):
+            raise ValueError(
+                f"recovery_approach: must be in (0, π/2] rad, got {self.recovery_approach}"
+            )
         if not (0 < self.crab_max <= math.pi / 2 + 1e-12):
             raise ValueError(f"crab_max: must be in (0, π/2] rad, got {self.crab_max}")
         if self.spin_exit > self.heading_gate + 1e-12:
@@ -149,6 +177,7 @@ class PathTracker:
         self.params = params
         self.segment = 0
         self._spinning: bool | None = None  # None = decide at the segment start
+        self._recovering = False  # walking sideways to the line after a spin
 
     @property
     def done(self) -> bool:
@@ -207,6 +236,7 @@ class PathTracker:
         while self.segment < len(segs) and passed_end(pos, segs[self.segment]):
             self.segment += 1
             self._spinning = None
+            self._recovering = False
         if self.done:
             last = segs[-1]
             return TrackingOutput(
@@ -230,12 +260,26 @@ class PathTracker:
             self._spinning = abs(eps) >= p.spin_exit
         elif self._spinning and abs(eps) < p.spin_exit:
             self._spinning = False
+            self._recovering = 0 < p.recovery_enter_m < abs(e)
         elif not self._spinning and abs(eps) >= p.heading_gate:
             self._spinning = True  # eq. 7.7 stops the body; turn back in place
         w = self._yaw_rate(eps, dt)
         if self._spinning:
             return TrackingOutput(
                 GaitCommand(0.0, 0.0, w, GaitMode.SPIN), i, False, e, eps, False, None
+            )
+        if self._recovering and abs(e) < p.recovery_exit_m:
+            self._recovering = False
+        if self._recovering:
+            # Straight sideways to the line at the nominal speed: the gap closes at V instead
+            # of V sin(Kp_α e) (≈ 5 mm/s at 0.02 m with the thesis gain), and the body does
+            # not advance along the swath meanwhile, so this is not sweeping time.
+            alpha = wrap_angle(-math.copysign(p.recovery_approach, e) - eps)
+            advancing = p.recovery_approach < math.pi / 2 - 1e-9
+            speed = min(p.speed, abs(e) / dt / math.sin(p.recovery_approach))
+            cmd = GaitCommand(alpha, speed, w, GaitMode.CRAB)
+            return TrackingOutput(
+                cmd, i, False, e, eps, advancing and seg.kind is SegmentKind.SWEEP, None
             )
         alpha = beta - eps if p.compensate_heading else beta
         alpha = max(-p.crab_max, min(p.crab_max, alpha))

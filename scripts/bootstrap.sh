@@ -17,8 +17,9 @@ if [ ! -x .venv/bin/python ]; then
   "$py" -m venv .venv
   .venv/bin/pip install -q --upgrade pip
 fi
-extras=""; [ "$dev" = 1 ] && extras="[dev]"
-stamp=".venv/.installed$( [ "$dev" = 1 ] && echo -dev )"
+extras=""
+stamp=".venv/.installed"
+if [ "$dev" = 1 ]; then extras="[dev]"; stamp=".venv/.installed-dev"; fi
 hash=$(sha256sum pyproject.toml | cut -c1-16)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$hash" ]; then
   echo "[bootstrap] installing dylema$extras into .venv"

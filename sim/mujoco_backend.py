@@ -497,25 +497,33 @@ class MujocoBackend:
         n = max(1, int(round(dt / self.dt_physics)))
         m, d = self.model, self.data
         p = self.params
-        near = self._airborne & (self._air_height < p.touchdown_watch_m)
-        watch = bool(self._airborne.any()) and (bool(self._slip) or
-                                                (p.touchdown_hold and bool(near.any())))
-        if self._ramp_left == 0 and not watch:
+        if self._slip:
+            # A slip happens at the first physics step of contact: watch every foot in the air.
+            watched = [int(leg) for leg in np.flatnonzero(self._airborne)]
+        elif p.touchdown_hold and self._airborne.any():
+            # Only feet near the ground and commanded downwards can land within this tick
+            # (the watch costs a Python loop over the physics steps: ~10 % on rough ground).
+            below = self.robot.forward_kinematics(self._q_cmd)[:, 2] < self.feet_body()[:, 2]
+            near = self._airborne & (self._air_height < p.touchdown_watch_m) & below
+            watched = [int(leg) for leg in np.flatnonzero(near)]
+        else:
+            watched = []
+        if self._ramp_left == 0 and not watched:
             mujoco.mj_step(m, d, nstep=n)
         else:
             # Step by step: a backlash slide is under way, or a foot in the air may touch down
             # (to slip at the first step of contact, and to be held there).
             thr = p.contact_threshold_n
+            sensordata, adr = d.sensordata, self._touch_adr
             for _ in range(n):
                 if self._ramp_left > 0:
                     d.qpos[:3] += self._ramp_step
                     self._ramp_left -= 1
                 mujoco.mj_step(m, d)
-                if watch:
-                    down = np.flatnonzero(self._airborne & (d.sensordata[self._touch_adr] > thr))
-                    for leg in down:
-                        self._touch_down(int(leg), hold=p.touchdown_hold)
-                    watch = bool(self._airborne.any())
+                for leg in watched:
+                    if sensordata[adr[leg]] > thr:
+                        self._touch_down(leg, hold=p.touchdown_hold)
+                        watched = [k for k in watched if k != leg]
         self._after_step()
 
     def close(self) -> None:

@@ -17,6 +17,7 @@ import viser
 from operator_ui.link import LinkError
 from protocol import messages as m
 from robot_server.planning import CoverageParams, CoveragePath, SegmentKind, plan_coverage
+from robot_server.tracking import TrackingParams
 
 if TYPE_CHECKING:
     from operator_ui.app import Station
@@ -128,12 +129,16 @@ class MissionPanel:
         self.plan = path
         sweep, transit = split_by_kind(path)
         self.station.scene.draw_path(sweep, transit)
-        t = path.time_estimate(float(self.speed.value))
+        walk = path.time_estimate(float(self.speed.value))
+        # The robot spins in place at each corner (thesis 7.3.4) at the tracker's yaw rate:
+        # the same estimate the robot's ETA makes.
+        t = path.time_estimate(float(self.speed.value), TrackingParams().max_yaw_rate)
         self.summary.content = (
             f"**{path.length:.1f} m** ({path.sweep_length:.1f} m sweeping, "
             f"{path.transit_length:.1f} m transit), {len(path)} segments, swath angle "
             f"{math.degrees(path.angle):.0f}°; about **{format_duration(t)}** at "
-            f"{float(self.speed.value):.3f} m/s.  \nBlue = sweep, orange = transit."
+            f"{float(self.speed.value):.3f} m/s ({format_duration(walk)} walking, "
+            f"{format_duration(t - walk)} turning).  \nBlue = sweep, orange = transit."
         )
         self.send_btn.disabled = False
         return path

@@ -115,6 +115,7 @@ class FreeGait:
         self._bounds_cache: dict[bytes, tuple] = {}
         self._rows6 = volume_bounds_list(self._lo, self._hi, self._z_lo, self._z_hi)
         self._me_memo: dict[bytes, float] = {}
+        self._cand_cache: dict[tuple[int, float], np.ndarray] = {}
         self.reset(initial_feet_body)
 
     # ------------------------------------------------------------------ public
@@ -264,6 +265,19 @@ class FreeGait:
                 m[self._tr.legs[i]] = landed
         return np.array(m, dtype=bool)
 
+    def _candidates(self, leg: int, direction: float) -> np.ndarray:
+        """``model.candidate_footholds`` (n, 2), remembered per leg and direction: walking
+        straight, every transfer asks for the same pattern."""
+        key = (leg, direction)
+        xy = self._cand_cache.get(key)
+        if xy is None:
+            if len(self._cand_cache) > 256:
+                self._cand_cache.clear()
+            xy = candidate_footholds(self.robot, leg, direction, self.params.n_candidates)
+            xy.flags.writeable = False
+            self._cand_cache[key] = xy
+        return xy
+
     def _margin(self, pts: np.ndarray) -> float:
         """``stability_margin(pts)``, remembered for the support polygon of the last tick's
         output (the speed gating asks again for the same feet at the next tick)."""
@@ -363,7 +377,7 @@ class FreeGait:
             if tr.landed[k]:
                 cands.append(self._feet[leg][None].copy())
                 continue
-            xy = candidate_footholds(self.robot, leg, float(dirs[k]), p.n_candidates)
+            xy = self._candidates(leg, float(dirs[k]))
             h, _ = self._ground(pose, xy)
             z = np.clip(h + p.max_descent / 2, self._z_lo[leg], self._z_hi[leg] - _Z_MARGIN)
             cands.append(np.column_stack([xy, z]))
@@ -502,10 +516,11 @@ class FreeGait:
         nxt = feet + feet_velocity(feet, twist) * dt
         # Kinematic travel C of the robot (eq. 3.17) and the feet's next positions.
         lo_s, hi_s, _, _, rows = self._bounds(support)
-        kin = kinematic_time(feet[support, :2], lo_s, hi_s, twist[:2], float(twist[5]), p)
+        feet_s, nxt_s = feet[support], nxt[support]
+        kin = kinematic_time(feet_s[:, :2], lo_s, hi_s, twist[:2], float(twist[5]), p)
         if kin.size and (kin.min() <= 0.0):
             return StopReason.KINEMATIC
-        if not all_inside_volumes(nxt[support], rows, tol=1e-6):
+        if not all_inside_volumes(nxt_s, rows, tol=1e-6):
             return StopReason.KINEMATIC
         tr = self._tr
         if tr is not None and tr.stage in ("move", "descend"):
@@ -521,9 +536,9 @@ class FreeGait:
                 if (all_inside_volumes([q0], row, z_pad=1.0)
                         and not all_inside_volumes([q1], row, z_pad=1.0)):
                     return StopReason.KINEMATIC
-        if support.sum() >= 3:
-            me_now = self._margin(feet[support])
-            me_next = stability_margin(nxt[support])
+        if len(feet_s) >= 3:
+            me_now = self._margin(feet_s)
+            me_next = stability_margin(nxt_s)
             if me_next <= p.me_min and me_next < me_now + 1e-12:
                 return StopReason.STABILITY
         return StopReason.NONE

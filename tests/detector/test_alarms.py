@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from robot_server.alarms import AlarmMerger, AlarmParams, dipole_fit, sigma_radius
-from sim.detector import DetectorParams, signal_strength
+from sim.detector import DetectorParams, detectable, signal_strength
 
 DP = DetectorParams()
 
@@ -126,3 +126,50 @@ def test_params_validate_names_the_parameter() -> None:
         AlarmParams(low_threshold=2.0).validate()
     with pytest.raises(ValueError, match="min_hits"):
         AlarmParams(min_hits=0).validate()
+
+
+def _passes_h(objects, y_lines, seed: int):
+    """``_passes`` with the head-height servo error of the detector model (σ 0.01 m clipped
+    to the IR band 0.03–0.08 m) and the signal noise σ_n 0.15; returns the heights too."""
+    t, xy, _ = _passes([], y_lines)
+    rng = np.random.default_rng(seed)
+    h = np.clip(0.05 + rng.normal(0, DP.head_height_sigma_m, len(t)), *DP.head_height_band_m)
+    s = rng.normal(0, DP.noise_sigma, len(t))
+    for ox, oy, depth, metal in objects:
+        s += signal_strength(metal, depth, h, np.hypot(xy[:, 0] - ox, xy[:, 1] - oy), DP)
+    return t, xy, s, h
+
+
+def _run_h(merger: AlarmMerger, t, xy, s, h, chunk: int = 5):
+    cov = np.eye(2) * 2.5e-5
+    alarms = []
+    for i in range(0, len(t), chunk):
+        alarms += merger.feed(t[i:i + chunk], xy[i:i + chunk], s[i:i + chunk], cov, 4, 0.8,
+                              head_height=h[i:i + chunk]).alarms
+    return alarms + list(merger.flush().alarms)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_strong_shallow_object_gives_one_alarm_despite_height_noise(seed: int) -> None:
+    # 20 g at 1 cm reads ~300 τ: the head-height servo error alone moves it by ~30 %, the
+    # residuals that used to come out as spurious alarms ~0.1 m away.
+    t, xy, s, h = _passes_h([(0.05, 0.02, 0.01, 20.0)], np.arange(-0.3, 0.3, 0.12), seed)
+    alarms = _run_h(AlarmMerger("R1"), t, xy, s, h)
+    assert len(alarms) == 1
+    assert np.hypot(alarms[0].x - 0.05, alarms[0].y - 0.02) < 0.02  # thesis ±0.02 m
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_weak_mine_beside_a_strong_object_is_located(seed: int) -> None:
+    # A rated 2 g mine at 3 cm (2.5 τ at the edge of the footprint, peak ~17 τ) 0.13 m from
+    # 20 g of shallow clutter (peak ~300 τ, ~18 τ under the mine): the joint fit models the
+    # clutter's tail under the mine instead of subtracting a separately fitted clutter.
+    objs = [(0.0, 0.0, 0.01, 20.0), (0.12, 0.05, 0.03, 2.0)]
+    assert detectable(2.0, 0.03, 0.075, DP)
+    t, xy, s, h = _passes_h(objs, np.arange(-0.3, 0.3, 0.12), seed + 10)
+    alarms = _run_h(AlarmMerger("R1"), t, xy, s, h)
+    assert len(alarms) == 2
+    for ox, oy, _, _ in objs:
+        d = min(np.hypot(a.x - ox, a.y - oy) for a in alarms)
+        assert d < 0.02
+    assert all(0.008 <= a.sigma_m < 0.02 for a in alarms)

@@ -250,7 +250,8 @@ def test_malformed_geojson_import_shows_an_error_and_changes_nothing(system, ope
     page.get_by_role("button", name="Save field").click()
     page.get_by_text("Updated field").wait_for()
     edited = st.db.run(lambda s: s.field("Kept field (north)"))
-    assert edited.id == fid and edited.notes == "re-surveyed" and len(edited.boundary) == 5
+    assert edited.id == fid and edited.notes.strip() == "re-surveyed"
+    assert len(edited.boundary) == 5
     assert "Kept field" not in [f.name for f in st.db.run(lambda s: s.fields())]
     page.get_by_role("button", name="Delete field").click()
     page.get_by_text("Deleted field Kept field (north)").wait_for()

@@ -1,0 +1,70 @@
+"""Issue 5 on the physics backend: the EXP-4 replica (scenarios/exp4_coverage_field.json:
+swaths of 2 m, connectors of 0.75 m, rough ground, backlash, foot slip, DGPS + EKF) run
+through ``sim.run.run_scenario`` on the real MuJoCo model.
+
+SPEC §4 / thesis 7.5: the transverse error stays "mostly below 0.02 m"; the issue makes that
+≤ 0.02 m for 95 % of the sweeping time, with every cell of the field swept. The crab connector
+(beyond the thesis) must not lose coverage or accuracy against spin-turn-spin.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import pytest
+
+import sim.run
+from robot_server.tracking import TrackingParams
+from sim.effects import Backlash, FootSlip
+from sim.scenario import load_scenario
+
+SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "exp4_coverage_field.json"
+
+pytestmark = pytest.mark.slow
+
+
+def _run(tmp: Path, monkeypatch: pytest.MonkeyPatch | None = None, **params: object) -> dict:
+    """Summary of the EXP-4 replica on MuJoCo; ``params`` override the tracker's defaults
+    (the scenario format has no tracking key yet, so the runner's ``TrackingParams`` is
+    re-bound to the same class with other defaults)."""
+    sc = load_scenario(SCENARIO)
+    # The scenario is not weakened: EKF on DGPS, backlash, foot slip, rough ground.
+    assert sc.localization == "ekf" and sc.terrain.type == "rough"
+    assert {type(e) for e in sc.effects} == {Backlash, FootSlip}
+    if params:
+        assert monkeypatch is not None
+        monkeypatch.setattr(sim.run, "TrackingParams",
+                            functools.partial(TrackingParams, **params))
+    return sim.run.run_scenario(sc, tmp, backend="mujoco", progress=False, plots=False)
+
+
+@pytest.fixture(scope="module")
+def spin_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    return _run(tmp_path_factory.mktemp("exp4_spin"))
+
+
+def test_exp4_on_mujoco_transverse_error_within_2cm_for_95_percent(spin_run: dict) -> None:
+    s = spin_run
+    assert s["backend"] == "mujoco"
+    assert s["end_reason"] == "mission_complete"
+    assert s["coverage_fraction"] >= 0.995
+    assert s["forbidden_footholds"] == 0
+    assert s["sweep_within_2cm_fraction"] >= 0.95, s["sweep_within_2cm_fraction"]
+    assert s["sweep_transverse_error_p95_m"] <= 0.02
+
+
+def test_exp4_on_mujoco_crab_connectors_keep_coverage_and_accuracy(
+    spin_run: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    crab = _run(tmp_path, monkeypatch, connector_mode="crab")
+    spin = spin_run
+    print(f"EXP-4 on MuJoCo: spin-turn-spin {spin['sim_time_s']:.1f} s, "
+          f"within 2 cm {spin['sweep_within_2cm_fraction']:.3f}; crab connectors "
+          f"{crab['sim_time_s']:.1f} s, within 2 cm {crab['sweep_within_2cm_fraction']:.3f}")
+    assert crab["end_reason"] == "mission_complete"
+    assert crab["coverage_fraction"] >= spin["coverage_fraction"] - 1e-9
+    assert crab["sweep_within_2cm_fraction"] >= 0.95, crab["sweep_within_2cm_fraction"]
+    assert crab["sweep_transverse_error_p95_m"] <= 0.02
+    # Turning while walking the connector overlaps the turn with the transit.
+    assert crab["sim_time_s"] < spin["sim_time_s"]
