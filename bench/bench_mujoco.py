@@ -54,7 +54,8 @@ def physics_only(seconds: float, terrain: TerrainSpec, label: str) -> dict:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"run": label, "sim_s": n * DT, "wall_s": wall, "cpu_s": cpu,
             "rtf": n * DT / wall, "rtf_cpu": n * DT / cpu, "physics_ms": 1e3 * wall / n,
-            "gait_ms": 0.0, "ik_ms": 0.0, "distance_m": 0.0}
+            "gait_ms": 0.0, "ik_ms": 0.0, "physics_cpu_ms": 1e3 * cpu / n, "gait_cpu_ms": 0.0,
+            "ik_cpu_ms": 0.0, "distance_m": 0.0}
 
 
 def walk(seconds: float, terrain: TerrainSpec, label: str) -> dict:
@@ -73,7 +74,9 @@ def walk(seconds: float, terrain: TerrainSpec, label: str) -> dict:
     return {"run": label, "sim_s": n * DT, "wall_s": wall, "cpu_s": cpu, "rtf": n * DT / wall,
             "rtf_cpu": n * DT / cpu,
             "physics_ms": 1e3 * tt.physics / n, "gait_ms": 1e3 * tt.gait / n,
-            "ik_ms": 1e3 * tt.ik / n, "distance_m": loop.frame.truth.x - x0}
+            "ik_ms": 1e3 * tt.ik / n, "physics_cpu_ms": 1e3 * tt.physics_cpu / n,
+            "gait_cpu_ms": 1e3 * tt.gait_cpu / n, "ik_cpu_ms": 1e3 * tt.ik_cpu / n,
+            "distance_m": loop.frame.truth.x - x0}
 
 
 def kinematic_walk(seconds: float) -> dict:
@@ -98,7 +101,8 @@ def kinematic_walk(seconds: float) -> dict:
     return {"run": "kinematic + gait (baseline)", "sim_s": n * DT, "wall_s": wall,
             "cpu_s": cpu, "rtf": n * DT / wall, "rtf_cpu": n * DT / cpu,
             "physics_ms": float("nan"), "gait_ms": float("nan"), "ik_ms": float("nan"),
-            "distance_m": frame.truth.x - x0}
+            "physics_cpu_ms": float("nan"), "gait_cpu_ms": float("nan"),
+            "ik_cpu_ms": float("nan"), "distance_m": frame.truth.x - x0}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -117,13 +121,15 @@ def main(argv: list[str] | None = None) -> int:
         kinematic_walk(args.seconds),
     ]
     hdr = (f"{'run':30s} {'sim s':>6s} {'wall s':>7s} {'RTF':>7s} {'RTF cpu':>7s} "
-           f"{'physics ms':>10s} {'gait ms':>8s} {'IK ms':>6s} {'dist m':>7s}")
+           f"{'physics ms':>10s} {'gait ms':>8s} {'IK ms':>6s} "
+           f"{'phys cpu':>8s} {'gait cpu':>8s} {'IK cpu':>6s} {'dist m':>7s}")
     print(hdr)
     print("-" * len(hdr))
     for r in rows:
         print(f"{r['run']:30s} {r['sim_s']:6.0f} {r['wall_s']:7.2f} {r['rtf']:7.1f} "
               f"{r['rtf_cpu']:7.1f} "
               f"{r['physics_ms']:10.2f} {r['gait_ms']:8.2f} {r['ik_ms']:6.3f} "
+              f"{r['physics_cpu_ms']:8.2f} {r['gait_cpu_ms']:8.2f} {r['ik_cpu_ms']:6.3f} "
               f"{r['distance_m']:7.2f}")
     target = 20.0
     walks = [r for r in rows if "+ gait" in r["run"] and "mujoco" in r["run"]]

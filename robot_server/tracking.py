@@ -76,7 +76,7 @@ class TrackingParams:
     - ``connector_turn``: with "crab", turn toward the next swath while walking the
       connector (True) or keep the heading and spin at the next swath's start (False).
     - ``crab_connector_max_m`` [m] (> 0): transits longer than this always use "spin".
-    - ``recovery_enter_m`` [m] (>= 0; 0 = off, the thesis): beyond the thesis, when a spin at a
+    - ``recovery_enter_m`` [m] (>= 0; 0 = off, the thesis's law): beyond the thesis, when a spin at a
       segment start ends with |e| above this (the spinning gait does not turn exactly about
       the CoG), the body first walks straight sideways to the line (approach angle ∓π/2, the
       gait is omnidirectional) without advancing, instead of closing the gap along the swath.
@@ -97,7 +97,7 @@ class TrackingParams:
     connector_mode: str = "spin"
     connector_turn: bool = True
     crab_connector_max_m: float = 2.0
-    recovery_enter_m: float = 0.0
+    recovery_enter_m: float = 0.01
     recovery_exit_m: float = 0.003
     recovery_approach: float = math.pi / 2
 

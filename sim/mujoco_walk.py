@@ -26,12 +26,17 @@ from sim.world import World, terrain_map_from
 
 @dataclass
 class TickTimes:
-    """Wall time [s] spent per part, summed over the ticks run."""
+    """Time [s] spent per part, summed over the ticks run: wall clock (``gait``, ``ik``,
+    ``physics``) and this thread's CPU time (``*_cpu``: the one-core figure on a shared
+    machine, where the wall clock also counts waiting for a core)."""
 
     gait: float = 0.0
     ik: float = 0.0
     physics: float = 0.0
     ticks: int = 0
+    gait_cpu: float = 0.0
+    ik_cpu: float = 0.0
+    physics_cpu: float = 0.0
 
 
 @dataclass
@@ -60,16 +65,19 @@ class GaitLoop:
         command = command or GaitCommand(speed=self.backend.robot.nominal_body_speed)
         frame = self.frame
         est = self.controller.estimate(frame)
-        t0 = time.perf_counter()
-        g0 = self.times.gait
+        tt = self.times
+        t0, c0 = time.perf_counter(), time.thread_time()
+        g0, gc0 = tt.gait, tt.gait_cpu
         res = self.controller.act(frame, est, command, self.dt)
-        self.times.ik += time.perf_counter() - t0 - (self.times.gait - g0)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
+        tt.ik += t1 - t0 - (tt.gait - g0)
+        tt.ik_cpu += c1 - c0 - (tt.gait_cpu - gc0)
         self.backend.command(res.joint_targets)
         self.backend.step(self.dt)
         self.frame = self.backend.read()
-        self.times.physics += time.perf_counter() - t1
-        self.times.ticks += 1
+        tt.physics += time.perf_counter() - t1
+        tt.physics_cpu += time.thread_time() - c1
+        tt.ticks += 1
         return res, self.frame
 
 
@@ -81,9 +89,10 @@ class _TimedGait:
         self._times = times
 
     def step(self, command, sensed, dt):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         out = self._gait.step(command, sensed, dt)
         self._times.gait += time.perf_counter() - t0
+        self._times.gait_cpu += time.thread_time() - c0
         return out
 
 
