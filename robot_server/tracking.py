@@ -76,14 +76,15 @@ class TrackingParams:
     - ``connector_turn``: with "crab", turn toward the next swath while walking the
       connector (True) or keep the heading and spin at the next swath's start (False).
     - ``crab_connector_max_m`` [m] (> 0): transits longer than this always use "spin".
-    - ``recovery_enter_m`` [m] (>= 0; 0 = off, the thesis's law): beyond the thesis, when a spin at a
-      segment start ends with |e| above this (the spinning gait does not turn exactly about
-      the CoG), the body first walks straight sideways to the line (approach angle ∓π/2, the
-      gait is omnidirectional) without advancing, instead of closing the gap along the swath.
-    - ``recovery_exit_m`` [m] (> 0, < ``recovery_enter_m``): the sideways walk ends below it
-      and the crab law (7.5) takes over.
-    - ``recovery_approach`` [rad] in (0, π/2]: the approach angle |β| of that walk; π/2 walks
-      straight sideways (not sweeping), less also advances along the swath (sweeping).
+    - ``recovery_enter_m`` [m] (>= 0; 0 = off, the thesis's law): beyond the thesis, when a
+      spin at a segment start ends with |e| above this (the spinning gait does not turn
+      exactly about the CoG: up to ~30 mm on the EXP-4 replica), the body first walks to the
+      line at the approach angle ``recovery_approach`` (the gait is omnidirectional) instead
+      of closing the gap along the swath at ė = −V sin(Kp_α e) (5 mm/s at 0.02 m).
+    - ``recovery_exit_m`` [m] (> 0, < ``recovery_enter_m``): that walk ends below it and the
+      crab law (7.5) takes over.
+    - ``recovery_approach`` [rad] in (0, π/2]: |β| of that walk; π/2 walks straight sideways
+      (no advance along the swath, so not sweeping time), less also advances (sweeping).
     """
 
     speed: float = 0.05
