@@ -2,8 +2,8 @@
 (issue 8).
 
 A coverage mission (0.75 m swath, nominal 0.05 m/s, EKF, kinematic backend) along one 5 m lane
-(a 5 m × 0.75 m mined strip: the steady survey rate, without the lane-end spins the gait still
-stalls after, see docs/alarms.md) over a seeded random minefield at the default ``MinefieldParams`` (0.3 mines/m², 0.3 clutter items/m²) and
+(a 5 m × 0.75 m mined strip: the steady survey rate, without lane-end spins) over a seeded
+random minefield at the default ``MinefieldParams`` (0.3 mines/m², 0.3 clutter items/m²) and
 the default sweep, detector and alarm parameters; the robot starts on a cleared 0.7 m base
 line. Baseline in the same run: the same mission with detection off (no scanning arm, feet
 anywhere). Reported: the field area swept by the detector per hour [m²/h] (detection on) or

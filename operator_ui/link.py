@@ -18,6 +18,7 @@ import zenoh
 
 from protocol import codec, keys
 from protocol import messages as m
+from protocol.client import StationHeartbeat
 from protocol.session import SessionOptions, open_session
 
 
@@ -54,8 +55,9 @@ class LinkStats:
 class StationLink:
     """One Zenoh session for the whole station.
 
-    ``station_id`` names this station in requests and in its liveliness token
-    ``dylema/station/<sid>/alive`` (robots apply their link-loss policy when it disappears).
+    ``station_id`` names this station in requests, in its liveliness token
+    ``dylema/station/<sid>/alive`` and its heartbeat ``dylema/station/<sid>/heartbeat``
+    (robots apply their link-loss policy when the token goes or the heartbeat stops).
     """
 
     def __init__(
@@ -70,6 +72,8 @@ class StationLink:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self.session = open_session(opts)
         self._token = self.session.liveliness().declare_token(keys.station_alive(station_id))
+        # Robots also need the heartbeat: over TLS a silent link keeps the token alive.
+        self._heartbeat = StationHeartbeat(self.session, station_id)
         self._subs = [
             self.session.declare_subscriber(keys.ALL_ROBOTS_STATE, self._on_state),
             self.session.declare_subscriber(keys.ALL_ROBOTS_ALARMS, self._on_alarm),
@@ -175,6 +179,7 @@ class StationLink:
 
     def close(self) -> None:
         """Undeclare everything and close the session (robots see the station leave)."""
+        self._heartbeat.close()
         for s in self._subs:
             try:
                 s.undeclare()

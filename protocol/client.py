@@ -109,17 +109,63 @@ class RobotClient:
         self._teleop_pub.undeclare()
 
 
-class Station:
-    """A station on ``session``: declares ``dylema/station/<sid>/alive`` (robots use it for
-    their link-loss policy) and tracks which robots are alive."""
+class StationHeartbeat:
+    """Publishes ``dylema/station/<sid>/heartbeat`` (empty payload) every ``1 / rate_hz`` s
+    from its own daemon thread, with congestion control DROP: on a dead link the samples are
+    dropped, never queued, and nothing blocks. Robots count a station gone when its heartbeats
+    stop for their ``link_timeout_s``, whatever the transport does (a silent TLS link is not
+    closed by Zenoh's lease; docs/faults.md). ``rate_hz`` in [1, 50], default
+    ``keys.STATION_HEARTBEAT_HZ``."""
 
-    def __init__(self, session: zenoh.Session, station_id: str) -> None:
+    def __init__(self, session: zenoh.Session, station_id: str,
+                 rate_hz: float = keys.STATION_HEARTBEAT_HZ) -> None:
+        if not 1.0 <= rate_hz <= 50.0:
+            raise ValueError(f"heartbeat rate_hz must be in [1, 50] Hz, got {rate_hz}")
+        self.period_s = 1.0 / rate_hz
+        self.sent = 0
+        self._pub = session.declare_publisher(
+            keys.station_heartbeat(station_id), congestion_control=zenoh.CongestionControl.DROP,
+            reliability=zenoh.Reliability.BEST_EFFORT, express=True,
+            priority=zenoh.Priority.INTERACTIVE_HIGH)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"heartbeat-{station_id}",
+                                        daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                self._pub.put(b"")
+                self.sent += 1
+            except Exception:  # noqa: BLE001 - a closed session ends the heartbeat, not the app
+                return
+            if self._stop.wait(self.period_s):
+                return
+
+    def close(self) -> None:
+        """Stop the heartbeat (before the token is withdrawn, so no beat follows it)."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        try:
+            self._pub.undeclare()
+        except Exception:  # noqa: BLE001 - the session may already be closed
+            pass
+
+
+class Station:
+    """A station on ``session``: declares ``dylema/station/<sid>/alive``, publishes its
+    heartbeat (``StationHeartbeat``; robots use both for their link-loss policy) and tracks
+    which robots are alive."""
+
+    def __init__(self, session: zenoh.Session, station_id: str, *,
+                 heartbeat_hz: float = keys.STATION_HEARTBEAT_HZ) -> None:
         self.session = session
         self.station_id = keys.check_id("station id", station_id)
         self._lock = threading.Lock()
         self._robots: set[str] = set()
         self._listeners: list[Callable[[set[str]], None]] = []
         self._token = session.liveliness().declare_token(keys.station_alive(station_id))
+        self.heartbeat = StationHeartbeat(session, station_id, heartbeat_hz)
         self._sub = session.liveliness().declare_subscriber(
             keys.ALL_ROBOTS_ALIVE, self._on_alive, history=True)
 
@@ -152,6 +198,7 @@ class Station:
         return RobotClient(self.session, robot_id, station=self.station_id, timeout_s=timeout_s)
 
     def close(self) -> None:
-        """Withdraw the station token."""
+        """Stop the heartbeat and withdraw the station token."""
+        self.heartbeat.close()
         self._sub.undeclare()
         self._token.undeclare()

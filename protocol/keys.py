@@ -116,7 +116,24 @@ KEYS: tuple[KeySpec, ...] = (
         "station token disappears during a mission the robot applies its link-loss policy "
         "(pause by default). Extension of the DESIGN key space (additive).",
     ),
+    KeySpec(
+        "dylema/station/<sid>/heartbeat",
+        "(empty payload: the sample is the heartbeat)",
+        "station (`protocol.client.Station`, `operator_ui.link.StationLink`)",
+        "4 Hz (`STATION_HEARTBEAT_HZ`), congestion control DROP",
+        "Station heartbeat, independent of the transport: a robot counts a station that has "
+        "sent heartbeats as gone once none arrived for `link_timeout_s` (default 1.5 s, "
+        "`config` RPC), even while its liveliness token is still present (a silent TLS link "
+        "is not closed by Zenoh's lease); a withdrawn token counts at once. A station that "
+        "never sent one is judged by its token alone. Extension of the DESIGN key space "
+        "(additive).",
+        "best effort (a late heartbeat is worthless)",
+    ),
 )
+
+STATION_HEARTBEAT_HZ = 4.0
+"""Rate [Hz] at which stations publish ``dylema/station/<sid>/heartbeat``: 6 heartbeats in the
+robot's default ``link_timeout_s`` of 1.5 s, so a few lost samples are not a lost link."""
 
 
 class InvalidKey(ValueError):
@@ -183,12 +200,18 @@ def station_alive(sid: str) -> str:
     return f"{PREFIX}/station/{check_id('station id', sid)}/alive"
 
 
+def station_heartbeat(sid: str) -> str:
+    """Heartbeat key of station ``sid`` (empty payload, ``STATION_HEARTBEAT_HZ``)."""
+    return f"{PREFIX}/station/{check_id('station id', sid)}/heartbeat"
+
+
 ALL_ROBOTS_ALIVE = f"{PREFIX}/robot/*/alive"
 ALL_ROBOTS_STATE = f"{PREFIX}/robot/*/state"
 ALL_ROBOTS_EVENTS = f"{PREFIX}/robot/*/event"
 ALL_ROBOTS_ALARMS = f"{PREFIX}/robot/*/alarm/*"
 ALL_ROBOTS_ZONES = f"{PREFIX}/robot/*/zones"
 ALL_STATIONS_ALIVE = f"{PREFIX}/station/*/alive"
+ALL_STATIONS_HEARTBEAT = f"{PREFIX}/station/*/heartbeat"
 
 
 def robot_id_of(key: str) -> str | None:
@@ -200,9 +223,10 @@ def robot_id_of(key: str) -> str | None:
 
 
 def station_id_of(key: str) -> str | None:
-    """The station id in a ``dylema/station/<sid>/alive`` key, or None."""
+    """The station id in a ``dylema/station/<sid>/alive`` or ``…/heartbeat`` key, or None."""
     parts = str(key).split("/")
-    if len(parts) == 4 and parts[0] == PREFIX and parts[1] == "station" and parts[3] == "alive":
+    if (len(parts) == 4 and parts[0] == PREFIX and parts[1] == "station"
+            and parts[3] in ("alive", "heartbeat")):
         return parts[2] if ROBOT_ID_RE.match(parts[2]) else None
     return None
 

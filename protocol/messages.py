@@ -373,12 +373,15 @@ class ConfigRequest(_Request, kw_only=True):
 
     ``deadman_s`` [s] teleop deadman (0.1–5); ``localization_budget_m`` [m] largest 1-σ
     position uncertainty allowed in a mission; ``stall_timeout_s`` [s] how long the gait may
-    hold the body at the stability floor before the robot stops; ``state_rate_hz`` [Hz]."""
+    hold the body at the stability floor before the robot stops; ``state_rate_hz`` [Hz];
+    ``link_timeout_s`` [s] (0.2–60) how long a station's heartbeat may be silent before the
+    robot counts it lost (link-loss policy)."""
 
     deadman_s: Annotated[float, msgspec.Meta(ge=0.1, le=5.0)] | None = None
     localization_budget_m: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] | None = None
     stall_timeout_s: Annotated[float, msgspec.Meta(ge=0.5, le=600.0)] | None = None
     state_rate_hz: Annotated[float, msgspec.Meta(ge=1.0, le=20.0)] | None = None
+    link_timeout_s: Annotated[float, msgspec.Meta(ge=0.2, le=60.0)] | None = None
 
 
 class ConfigReply(Reply, kw_only=True):
@@ -389,6 +392,7 @@ class ConfigReply(Reply, kw_only=True):
     stall_timeout_s: float = 0.0
     state_rate_hz: float = 0.0
     control_period_s: float = 0.0
+    link_timeout_s: float = 0.0
 
 
 class AlarmsRequest(_Request, kw_only=True):

@@ -46,6 +46,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--link-policy", choices=("pause", "continue"), default="pause",
                    help="what a mission does when the last station disappears")
     p.add_argument("--deadman", type=float, default=0.5, help="teleop deadman [s] (0.5)")
+    p.add_argument("--link-timeout", type=float, default=1.5,
+                   help="a station whose heartbeat is silent this long is lost [s] (1.5)")
     p.add_argument("--estop-file", metavar="PATH", help="e-stop when this file appears")
     p.add_argument("--mission-file", metavar="PATH",
                    help="mission record kept for restarts (default <outbox>.mission.json)")
@@ -67,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         params = RuntimeParams(
             robot_id=ns.robot_id, period_s=ns.period, rate=ns.rate, state_rate_hz=ns.state_rate,
-            safety=replace(SafetyParams(), link_policy=ns.link_policy, deadman_s=ns.deadman))
+            safety=replace(SafetyParams(), link_policy=ns.link_policy, deadman_s=ns.deadman,
+                           link_timeout_s=ns.link_timeout))
         params.validate()
         opts = options_from_args(ns)
         opts.validate()

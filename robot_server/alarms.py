@@ -5,9 +5,12 @@ above the alarm threshold τ open or join a *cluster* (single linkage within
 ``link_radius_m`` over samples ≥ the low threshold, so one object seen on several passes is
 one cluster). A cluster *closes* when no sample of it has come for ``close_after_s`` (longer
 than the time between two passes over the same spot, 2 × pass time for the raster in
-``robot_server.scanning``). On closing, its objects are found by peeling the signal peaks
-one at a time with a fit of the detector's response law (``locate_peaks``, ``dipole_fit``):
-one alarm per object.
+``robot_server.scanning``). On closing, its objects are found by a joint fit of the
+detector's response law to all its samples and the quiet ones around them
+(``resolve_objects``: candidates from peeling the peaks, ``peel_peaks``; ``joint_fit`` of all
+of them at once with the measured head heights; a χ² test drops the candidates the others
+explain): one alarm per object. An object the fit still locates poorly waits for the next
+passes (pinpointing) before it becomes an alarm.
 
 Alarm uncertainty (SPEC §1: ±0.02 m required): the head position covariance at the peak
 sample (EKF pose covariance through the arm kinematics, ``scanning.head_world_covariance``)

@@ -8,7 +8,9 @@ gates it through the safety state machine, runs the gait and commands the joints
 - declares the liveliness token ``dylema/robot/<rid>/alive``;
 - publishes ``state`` (``RobotState``) at ``state_rate_hz`` and ``event``s;
 - serves the RPC queryable ``dylema/robot/<rid>/rpc/*`` (validated; precise error replies);
-- subscribes to the teleop stream and to the stations' liveliness (link-loss policy);
+- subscribes to the teleop stream, the stations' liveliness and their heartbeats (link-loss
+  policy: a station is lost when its token goes or its heartbeat is silent for
+  ``SafetyParams.link_timeout_s``, so a silent link is noticed whatever the transport);
 - records every alarm in the SQLite outbox before publishing it (``record_alarm``);
 - takes the local e-stop from SIGUSR1 or from a file appearing (``estop_file``);
 - keeps the loaded mission and its progress in a ``MissionFile`` (when given) so that a
@@ -120,7 +122,9 @@ class RobotServer:
         self._local_estop = threading.Event()
         self._teleop: m.TeleopCommand | None = None
         self._teleop_seq: dict[str, int] = {}
-        self._stations: set[str] = set()
+        self._stations: set[str] = set()  # stations whose liveliness token is present
+        self._heard: dict[str, float] = {}  # station -> uptime [s] of its last heartbeat
+        self._live: set[str] = set()  # stations counted alive (``_live_stations``)
         self._stations_before = 0
         self._hold_q: np.ndarray | None = None
         self._last_q: np.ndarray | None = None
@@ -176,6 +180,7 @@ class RobotServer:
             s.declare_subscriber(keys.teleop(self.rid), self._on_teleop),
             s.liveliness().declare_subscriber(keys.ALL_STATIONS_ALIVE, self._on_station,
                                               history=True),
+            s.declare_subscriber(keys.ALL_STATIONS_HEARTBEAT, self._on_heartbeat),
         ]
         self._token = s.liveliness().declare_token(keys.alive(self.rid))
         self.event("info", "online", f"robot {self.rid} online")
@@ -298,16 +303,50 @@ class RobotServer:
                 self._stations.add(sid)
             else:
                 self._stations.discard(sid)
-            n = len(self._stations)
-            st = self.safety.status
-        # A station that (re)connects learns at once why the robot is where it is: the events
-        # of a link outage were published while nobody could hear them.
-        now = (f"; robot {st.state.value}" + (f" ({st.reason.value}" + (
-            f": {st.detail})" if st.detail else ")") if st.reason is not Reason.NONE else "")
-            if sample.kind == zenoh.SampleKind.PUT else "")
-        self.event("info", "station_" + ("up" if sample.kind == zenoh.SampleKind.PUT else "down"),
-                   f"station {sid} {'connected' if sample.kind == zenoh.SampleKind.PUT else 'lost'}"
-                   f" ({n} alive){now}")
+                self._heard.pop(sid, None)  # a withdrawn token counts at once
+            changes = self._update_stations(self.uptime())
+        for level, code, text in changes:
+            self.event(level, code, text)
+
+    def _on_heartbeat(self, sample: zenoh.Sample) -> None:
+        sid = keys.station_id_of(str(sample.key_expr))
+        if sid is None:
+            return
+        with self._lock:
+            now = self.uptime()
+            self._heard[sid] = now
+            changes = self._update_stations(now) if sid not in self._live else []
+        for level, code, text in changes:
+            self.event(level, code, text)
+
+    def _live_stations(self, now: float) -> set[str]:
+        """The stations counted alive at uptime ``now`` [s]: those heard (heartbeat) within
+        ``link_timeout_s``, and those with a token that never sent a heartbeat (judged by the
+        token alone). A token whose heartbeats stopped does not count: over TLS a silent link
+        is not closed by Zenoh's lease and the token would stay for the whole outage."""
+        timeout = self.safety.params.link_timeout_s
+        fresh = {sid for sid, t in self._heard.items() if now - t <= timeout}
+        return fresh | {sid for sid in self._stations if sid not in self._heard}
+
+    def _update_stations(self, now: float) -> list[tuple[str, str, str]]:
+        """Recompute the live stations (caller holds the lock); the ``station_up`` /
+        ``station_down`` events of the changes. A station that (re)connects learns at once why
+        the robot is where it is: the events of a link outage were published while nobody
+        could hear them."""
+        live = self._live_stations(now)
+        lost, found = sorted(self._live - live), sorted(live - self._live)
+        self._live = live
+        n, st, out = len(live), self.safety.status, []
+        for sid in lost:
+            why = ("liveliness token withdrawn" if sid not in self._stations
+                   else f"no heartbeat for {now - self._heard[sid]:.1f} s")
+            out.append(("info", "station_down", f"station {sid} lost ({n} alive): {why}"))
+        robot = f"; robot {st.state.value}" + (
+            f" ({st.reason.value}" + (f": {st.detail})" if st.detail else ")")
+            if st.reason is not Reason.NONE else "")
+        for sid in found:
+            out.append(("info", "station_up", f"station {sid} connected ({n} alive){robot}"))
+        return out
 
     def _on_teleop(self, sample: zenoh.Sample) -> None:
         try:
@@ -437,7 +476,8 @@ class RobotServer:
     def _config(self, req: m.ConfigRequest) -> m.ConfigReply:
         p = self.safety.params
         changes = {k: getattr(req, k) for k in ("deadman_s", "localization_budget_m",
-                                                "stall_timeout_s") if getattr(req, k) is not None}
+                                                "stall_timeout_s", "link_timeout_s")
+                   if getattr(req, k, None) is not None}
         if changes:
             try:
                 self.safety.set_params(replace(p, **changes))
@@ -449,7 +489,8 @@ class RobotServer:
         return m.ConfigReply(ok=True, deadman_s=p.deadman_s,
                              localization_budget_m=p.localization_budget_m,
                              stall_timeout_s=p.stall_timeout_s, state_rate_hz=self.state_rate_hz,
-                             control_period_s=self.params.period_s)
+                             control_period_s=self.params.period_s,
+                             link_timeout_s=p.link_timeout_s)
 
     # ------------------------------------------------------------------ terrain and zones
     def _terrain_map(self) -> Any:
@@ -626,7 +667,8 @@ class RobotServer:
                 self._engage_estop(local=True)
             estimate = self.controller.estimate(frame)
             self._estimate = estimate
-            stations = len(self._stations)
+            self._pending_events.extend(self._update_stations(now))
+            stations = len(self._live)
             self.safety.tick(now, tick, position_sigma_m=float(estimate.sigma_xy),
                              budget_exceeded=bool(estimate.budget_exceeded),
                              stability_stop=self._gait_stop(StopReason.STABILITY),
@@ -755,7 +797,7 @@ class RobotServer:
         return m.SafetyInfo(state=s.state.value, reason=s.reason.value, since=s.since,
                             tick=s.tick, detail=s.detail,
                             link_policy=self.safety.params.link_policy,
-                            stations=len(self._stations))
+                            stations=len(self._live))
 
     def _flush_safety_events(self) -> None:
         with self._lock:

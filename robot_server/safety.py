@@ -52,7 +52,8 @@ class Reason(StrEnum):
     DEADMAN = "teleop_deadman"
     """No teleop command for ``deadman_s``."""
     LINK_LOST = "station_link_lost"
-    """The last station's liveliness token disappeared during a mission."""
+    """The last station was lost during a mission: its liveliness token disappeared or its
+    heartbeat stopped for ``link_timeout_s``."""
     LOCALIZATION = "localization_budget_exceeded"
     """The estimator flags its budget, or the position 1-σ is above ``localization_budget_m``,
     during a mission; clears by itself when the fix returns."""
@@ -82,12 +83,15 @@ class SafetyParams:
       stability floor as part of normal walking (thesis 3.8) — only a stop that lasts longer
       than this is a safety stop.
     - ``link_policy``: "pause" (default) or "continue" when the station link is lost.
+    - ``link_timeout_s`` [s] (0.2–60, default 1.5): a station that sends heartbeats counts as
+      lost once none arrived for this long (wall clock), even if its liveliness token stays.
     """
 
     deadman_s: float = 0.5
     localization_budget_m: float = 0.10
     stall_timeout_s: float = 20.0
     link_policy: str = "pause"
+    link_timeout_s: float = 1.5
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first parameter out of bounds."""
@@ -101,6 +105,8 @@ class SafetyParams:
             raise ValueError(f"stall_timeout_s must be in [0.5, 600] s, got {self.stall_timeout_s}")
         if self.link_policy not in ("pause", "continue"):
             raise ValueError(f"link_policy must be pause or continue, got {self.link_policy!r}")
+        if not 0.2 <= self.link_timeout_s <= 60.0:
+            raise ValueError(f"link_timeout_s must be in [0.2, 60] s, got {self.link_timeout_s}")
 
 
 @dataclass(frozen=True)

@@ -86,15 +86,15 @@ EXP1_EFFECTS: tuple[Backlash | FootSlip | LegCompliance, ...] = (
 """Imperfections calibrated so that an open-loop straight walk drifts like the thesis's EXP-1
 (7 m: odometry 0.51 m = 7.3 %, dead reckoning 0.30 m = 4.3 %, veering to one side):
 
-- backlash: 3.5 mm ± 1 mm sideways slide to the left at every tripod lift (≈ 52 lifts in 7 m
-  with the free gait's 0.135 m per transfer) with the roll kick slide / K_d (K_d = 1.37 m/rad,
-  eq. 6.8): ≈ 0.2 m of the drift;
+- backlash: 3.5 mm ± 1 mm sideways slide to the left at every tripod lift (38 lifts in 7 m
+  with the free gait's 0.18 m per transfer, stroke 0.36 m) with the roll kick slide / K_d
+  (K_d = 1.37 m/rad, eq. 6.8): 0.13 m of slides, 4.1 % of the distance with the yaw they cause;
 - foot slip: σ = 2 mm at each touchdown (zero mean: a random walk of a few mm, no veer);
-- leg compliance: the right legs' servos 30 % softer (a worn side): the body turns left by
-  ≈ 2° over 7 m, which adds ≈ 0.1 m.
+- leg compliance: the right legs' servos 30 % softer (a worn side): alone 1.6 % and a 1.8°
+  turn to the left over 7 m.
 
 Measured (``tests/mujoco/test_mujoco_walking.py``, docs/mujoco.md): after 7 m the body is
-0.26–0.47 m (3.7–6.7 %, seeds 1–3) to the left of its line, turned left 2–3°."""
+0.36–0.38 m (5.2–5.5 %, seeds 1–3) to the left of its line, turned left 3.5°."""
 
 
 @dataclass(frozen=True)
