@@ -89,6 +89,7 @@ class Station:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._terrain_key: tuple | None = None
+        self._terrain_retry_t = 0.0
         self.terrain: m.TerrainReply | None = None
         """The last terrain grid drawn (the selected robot's belief)."""
         self.draw_log: deque = deque(maxlen=5000)
@@ -251,12 +252,18 @@ class Station:
         key = (self.selected, self.terrain_bounds())
         if key[0] is None or (key == self._terrain_key and not force):
             return False
+        view = self.fleet.robots.get(key[0])
+        now = time.monotonic()
+        # Only ask a robot that answers, and not more often than every 10 s after a failure:
+        # the call blocks this refresh thread for up to the RPC timeout.
+        if view is None or view.link_status() != "online" or now < self._terrain_retry_t:
+            return False
         self._terrain_key = key
         try:
             rep = self.call("terrain", m.TerrainRequest(bounds=key[1],
                                                         max_samples=TERRAIN_SAMPLES))
         except LinkError as e:
-            self._terrain_key = None  # try again on the next refresh
+            self._terrain_key, self._terrain_retry_t = None, now + 10.0
             self.link.stats.last_error = f"terrain: {e}"
             return False
         if not rep.ok or not isinstance(rep, m.TerrainReply):

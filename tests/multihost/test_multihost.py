@@ -6,8 +6,10 @@ of ``deploy/`` (TLS with a private CA, user/password, access control; docs/deplo
 The test runs a mission through the router, cuts a station's link (the robot goes on: the
 other station is still there; the cut station replays the alarms it missed), then cuts the
 robot's radio link (``ip link set … down``): the robot pauses on link loss and resumes on
-the operator's command once the link is back. It ends with the fault suite's check: every
-alarm of the robot's outbox in the station database exactly once, robot in a safe state.
+the operator's command once the link is back. The pause must come within ``PAUSE_BOUND_S``
+of the cut, over TLS (the field configuration) as over plain TCP. It ends with the fault
+suite's check: every alarm of the robot's outbox in the station database exactly once, robot
+in a safe state.
 
 Needs root and iproute2 (skipped otherwise). Namespaces are named ``dymh<pid>-…`` and removed
 even when the test fails; addresses are private (10.213.0.0/16) and exist only inside them.
@@ -37,8 +39,11 @@ PATH = [(0.5, 0.5), (1.3, 0.5), (1.3, 0.9), (0.5, 0.9)]
 SCENARIO = {"seed": 5, "field": [[0, 0], [3, 0], [3, 2], [0, 2]],
             "start": {"x": 0.5, "y": 0.5, "yaw_deg": 0}, "localization": "truth",
             "mission": {"type": "path", "points": [[0.5, 0.5], [1.0, 0.5]]}}
-#: Detect a dead radio link in ~2 s instead of zenoh's 10 s default lease.
-LEASE = ("--cfg", "transport/link/tx/lease:2000", "--cfg", "transport/link/tx/keep_alive:4")
+#: The robot must pause within this long [s] of its radio link going silent: the stations'
+#: heartbeats stop reaching it, and it counts them lost after ``link_timeout_s`` (1.5 s by
+#: default) whatever the transport does (a silent TLS link outlives Zenoh's lease).
+PAUSE_BOUND_S = 3.0
+CUT_S = 4.0
 
 pytestmark = pytest.mark.skipif(
     os.geteuid() != 0 or shutil.which("ip") is None,
@@ -182,7 +187,8 @@ def _until(pred, timeout: float, what: str):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-def test_mission_through_the_router_survives_link_cuts(net, tmp_path):
+@pytest.mark.parametrize("proto", ["tls", pytest.param("tcp", marks=pytest.mark.slow)])
+def test_mission_through_the_router_survives_link_cuts(net, tmp_path, proto):
     certs = tmp_path / "certs"
     sans = [f"IP:{net.router_ip(h)}" for h in HOSTS]
     sh(str(DEPLOY / "make-certs.sh"), str(certs), *sans)
@@ -197,16 +203,16 @@ def test_mission_through_the_router_survives_link_cuts(net, tmp_path):
     def client(host: str, user: str) -> list[str]:
         return ["--config", str(DEPLOY / ("robot.json5" if host == "robot" else
                                           "station.json5")), "--mode", "client",
-                "--connect", f"tls/{net.router_ip(host)}:{PORT}", *tls, "--user", user,
-                "--password", USERS[user], *LEASE]
+                "--connect", f"{proto}/{net.router_ip(host)}:{PORT}", *tls, "--user", user,
+                "--password", USERS[user]]
 
     procs: list[Host] = []
     try:
         router = Host(net, "router", [
             py, "-m", "protocol.hub", "--config", str(DEPLOY / "router.json5"),
-            *[a for h in HOSTS for a in ("--listen", f"tls/{net.router_ip(h)}:{PORT}")],
+            *[a for h in HOSTS for a in ("--listen", f"{proto}/{net.router_ip(h)}:{PORT}")],
             "--tls-cert", str(certs / "router.pem"), "--tls-key", str(certs / "router-key.pem"),
-            *tls, "--auth-dictionary", str(users), *LEASE], tmp_path / "router.log")
+            *tls, "--auth-dictionary", str(users)], tmp_path / "router.log")
         procs.append(router)
         router.wait_output("hub listening", 60)
         robot = Host(net, "robot", [
@@ -247,13 +253,14 @@ def test_mission_through_the_router_survives_link_cuts(net, tmp_path):
         _until(lambda: _alarms(station_db, "alarms", "silo6") == _alarms(outbox, "alarm"), 60,
                "station 1 to replay what it missed")
 
-        # 2. The robot's radio link goes: it pauses (link lost); when the link is back the
-        #    operators see it paused, and it resumes only on their command.
+        # 2. The robot's radio link goes: it pauses (link lost) within PAUSE_BOUND_S, during
+        #    the cut; when the link is back the operators see it paused, and it resumes only
+        #    on their command.
         pre = op.ask(op="wait", state="mission", timeout=10)
         assert pre["ok"], pre
         t_cut = time.monotonic()
         net.link("robot", up=False)
-        time.sleep(4.0)
+        time.sleep(CUT_S)
         assert op.ask(op="wait", state="mission", timeout=2)["error"] == "timeout"  # cut off
         net.link("robot", up=True)
         t_restore = time.monotonic()
@@ -262,12 +269,12 @@ def test_mission_through_the_router_survives_link_cuts(net, tmp_path):
         assert paused["ok"], paused
         sp = paused["state"]
         assert sp["safety"]["reason"] == "station_link_lost"
-        # Robot clock (uptime) from the cut to the pause. Over TLS zenoh does not close the
-        # silent link by its lease: the robot notices when the link returns and the router
-        # resets the old connection (docs/faults.md, "known gap") — so this is measured and
-        # reported, not asserted to fall inside the cut.
+        # The robot's uptime [s] from its last state heard before the cut to the pause: an
+        # upper bound of cut -> pause. The cut lasted CUT_S + 2 s, so a pause within the bound
+        # happened while the robot was cut off (not when the link came back).
         to_safe = sp["safety"]["since"] - pre["state"]["uptime"]
-        assert to_safe > 0.0
+        assert 0.0 < to_safe <= PAUSE_BOUND_S, (
+            f"paused {to_safe:.2f} s after the cut ({proto}), bound {PAUSE_BOUND_S} s")
         assert paused["state"]["mission"]["progress"] < 1.0  # the mission is not over
         again = op.ask(op="wait", state="paused", timeout=10)
         assert again["ok"], "it must stay paused after the link is back"
@@ -281,9 +288,10 @@ def test_mission_through_the_router_survives_link_cuts(net, tmp_path):
                "station 1 to hold every alarm")
         seqs = [s for s, _ in _alarms(outbox, "alarm")]
         assert seqs == list(range(1, len(seqs) + 1)) and len(seqs) >= 10
-        print(f"multi-host: {len(seqs)} alarms; robot link cut {t_restore - t_cut:.1f} s; "
-              f"paused {to_safe:.1f} s after the cut; seen {t_seen - t_restore:.1f} s after the "
-              f"restore; mission done at t = {done['state']['t']:.1f} s (robot)")
+        print(f"multi-host ({proto}): {len(seqs)} alarms; robot link cut "
+              f"{t_restore - t_cut:.1f} s; paused {to_safe:.1f} s after the cut; seen "
+              f"{t_seen - t_restore:.1f} s after the restore; mission done at t = "
+              f"{done['state']['t']:.1f} s (robot)")
     finally:
         for p in reversed(procs):
             p.stop()

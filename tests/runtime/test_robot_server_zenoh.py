@@ -98,6 +98,7 @@ BAD_RPCS = [
     ("estop", b'{"action": "reset"}', "rejected", "not engaged"),
     ("config", b'{"deadman_s": -1}', "invalid", "$.deadman_s"),
     ("config", b'{"state_rate_hz": "fast"}', "invalid", "$.state_rate_hz"),
+    ("config", b'{"link_timeout_s": 0.1}', "invalid", "$.link_timeout_s"),
     ("alarms", b'{"since_seq": "zero"}', "invalid", "$.since_seq"),
     ("mode", b'{"link_policy": 1}', "invalid", "$.link_policy"),
     ("mode", b"\xff\xfe", "bad_json", "malformed"),
