@@ -51,7 +51,11 @@ def test_a_silent_heartbeat_pauses_the_mission_although_the_token_stays(robot):
         assert cfg.ok and cfg.link_timeout_s == 1.0
         _start_mission(c)
         log.wait(lambda st: st.safety.state == "mission" and st.safety.stations == 1, 20,
-                 "the mission to run with the station heard")
+                 "the mission to run with the station")
+        # The robot judges a station by its heartbeat once it has heard one: let a few beats
+        # go out on the established link first.
+        sent = beat.sent
+        wait_for(lambda: beat.sent >= sent + 4, 5, "four heartbeats to the robot")
         beat.close()  # the link goes silent; the token is still declared
         paused = log.wait(lambda st: st.safety.state == "paused", 15, "the link-loss pause")
         assert paused.safety.reason == "station_link_lost"
@@ -62,10 +66,11 @@ def test_a_silent_heartbeat_pauses_the_mission_although_the_token_stays(robot):
         assert silent, down[-1].text
         assert float(silent.group(1)) >= 1.0  # not before link_timeout_s
 
+        n_up = sum(e.code == "station_up" for e in log.events)  # the first connection's
         beat = StationHeartbeat(s, "radio")  # the link is back: the heartbeat returns…
-        up = wait_for(lambda: [e for e in log.events if e.code == "station_up"], 10,
-                      "the station_up event")
-        assert "robot paused (station_link_lost)" in up[-1].text
+        up = wait_for(lambda: [e for e in log.events if e.code == "station_up"][n_up:], 10,
+                      "the station_up event of the return")
+        assert "robot paused (station_link_lost)" in up[0].text, up[0].text
         again = log.wait(lambda st: st.safety.stations == 1, 10, "the station counted again")
         assert again.safety.state == "paused"  # …and nothing resumes until it says so
         reply = c.call("mission.resume", m.MissionControlRequest(mission_id="hb"))
