@@ -5,4 +5,5 @@ set -euo pipefail
 cd "$(dirname "$0")"
 scripts/bootstrap.sh --dev --browser
 .venv/bin/ruff check .
-exec .venv/bin/python -m pytest "$@"
+# Both cores by default (tests of one file stay on one worker: they share fixtures and ports).
+exec .venv/bin/python -m pytest -n "${DYLEMA_TEST_WORKERS:-2}" --dist loadfile "$@"
