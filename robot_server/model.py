@@ -70,12 +70,8 @@ class WorkVolume:
     def contains(self, p: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         """True where the points ``p`` (..., 3) [m, body frame] are inside the volume."""
         p = np.asarray(p, dtype=float)
-        (x0, x1), (y0, y1) = self.x_range, self.y_range
         return (
-            (p[..., 0] >= x0 - tol)
-            & (p[..., 0] <= x1 + tol)
-            & (p[..., 1] >= y0 - tol)
-            & (p[..., 1] <= y1 + tol)
+            self.contains_xy(p, tol)
             & (p[..., 2] >= self.z_min - tol)
             & (p[..., 2] <= self.z_max + tol)
         )

@@ -100,10 +100,9 @@ def test_spinning_gait_turns_90_degrees_in_place() -> None:
 @pytest.mark.slow
 def test_no_touchdown_inside_a_safety_disc_on_20_random_fields() -> None:
     """SPEC §2 3.12: random forbidden discs (r 0.025 m, safety 0.075 m) ahead of the robot.
-    The gait keeps its planned footholds out of the safety discs; the physical touchdowns
-    never fall in a forbidden disc, and never deeper into a safety disc than the placement
-    error the physics allows (< 0.01 m, asserted on flat ground above). The gait plans on the
-    safety edge, so a touchdown ~1 mm inside it does happen: that is what the disc is for."""
+    The gait plans its footholds at least ``GaitParams.placement_margin`` (5 mm) outside the
+    safety discs, more than the physical placement error (≤ 4.5 mm measured, < 0.01 m asserted
+    on flat ground above), so no physical touchdown falls inside a safety disc (issue 3)."""
     rng = np.random.default_rng(2026)
     checked = 0
     for field in range(20):
@@ -124,7 +123,7 @@ def test_no_touchdown_inside_a_safety_disc_on_20_random_fields() -> None:
             for leg, x, y, _z in frame.extras["touchdowns"]:
                 d = np.hypot(zones_xy[:, 0] - x, zones_xy[:, 1] - y)
                 assert not world.in_forbidden(np.array([x, y])), (field, leg, x, y)
-                assert d.min() > 0.075 - 0.01, (field, leg, x, y, d.min())
+                assert d.min() >= 0.075, (field, leg, x, y, d.min())
                 checked += 1
     assert checked >= 200
 
