@@ -102,8 +102,9 @@ class OpenLoopDriver:
 class TrackerDriver:
     """The chapter-7 tracker (``robot_server.tracking.PathTracker``) over a path."""
 
-    def __init__(self, path: Any, speed: float) -> None:
-        self.tracker = PathTracker(path, TrackingParams(speed=max(speed, 1e-3)))
+    def __init__(self, path: Any, speed: float, overrides: dict[str, Any] | None = None) -> None:
+        params = TrackingParams(speed=max(speed, 1e-3), **(overrides or {}))
+        self.tracker = PathTracker(path, params)
 
     def step(self, x: float, y: float, yaw: float, dt: float,
              budget_exceeded: bool = False) -> DriverOutput:
@@ -249,12 +250,12 @@ def _driver(sc: Scenario, world: World) -> Any:
     if m.type == "open_loop":
         return OpenLoopDriver(m.crab_deg, m.yaw_rate_dps, sc.speed_mps, m.distance_m)
     if m.type == "path":
-        return TrackerDriver(m.points, sc.speed_mps)
+        return TrackerDriver(m.points, sc.speed_mps, dict(sc.tracking))
     from robot_server.planning import CoverageParams, plan_coverage
 
     path = plan_coverage(world.field, CoverageParams(swath_m=m.swath_m),
                          obstacles=world.obstacles, start=(sc.start.x, sc.start.y))
-    return TrackerDriver(path, sc.speed_mps)
+    return TrackerDriver(path, sc.speed_mps, dict(sc.tracking))
 
 
 # ---------------------------------------------------------------------- the run

@@ -10,6 +10,8 @@ plus these optional extension keys (additive to the contract):
 - ``dt_s`` [s] control period, (0, 1], default 0.1 (SPEC §1).
 - ``effects``: list of ``{"type": "backlash" | "foot_slip", ...}`` (``sim.effects``).
 - ``gait``: ``robot_server.gait.params.GaitParams`` overrides, e.g. ``{"k_ev": 0.05}``.
+- ``tracking``: ``robot_server.tracking.TrackingParams`` overrides for ``path`` and
+  ``coverage`` missions, e.g. ``{"connector_mode": "crab"}`` (the speed is ``speed_mps``).
 - ``terrain_map``: ``{"uncertainty_m": I_T, "height_error_m": RMS map error}`` (3.4).
 - ``mission.distance_m`` for ``open_loop``: stop after this distance along the estimate.
 - ``localization_config``: ``robot_server.localization.LocalizationConfig.from_dict`` block.
@@ -42,6 +44,7 @@ from typing import Any, Literal
 from protocol.geo import Datum
 from robot_server.gait.params import GaitParams
 from robot_server.localization import LocalizationConfig
+from robot_server.tracking import TrackingParams
 from sim.detector import DetectorParams
 from sim.effects import Effect, effect_from_dict
 from sim.minefield import BuriedObject, Minefield, MinefieldParams, ObjectKind, generate_minefield
@@ -130,6 +133,8 @@ class Scenario:
     """The raw ``localization_config`` block (``LocalizationConfig.from_dict``)."""
     effects: tuple[Effect, ...] = ()
     gait: GaitParams = GaitParams()
+    tracking: tuple[tuple[str, Any], ...] = ()
+    """``TrackingParams`` overrides as (name, value) pairs (validated; speed excluded)."""
     terrain_map: TerrainMapSpec = TerrainMapSpec()
     keys: frozenset[str] = frozenset()
     """The top-level keys the file actually gave."""
@@ -161,7 +166,7 @@ class Scenario:
 TOP_KEYS = (
     "seed", "backend", "duration_s", "dt_s", "datum", "terrain", "field", "forbidden", "mines",
     "clutter", "obstacles", "start", "speed_mps", "localization", "sensors", "mission",
-    "effects", "gait", "terrain_map", "localization_config", "minefield",
+    "effects", "gait", "tracking", "terrain_map", "localization_config", "minefield",
 )
 
 
@@ -342,6 +347,8 @@ def parse_scenario(d: Any) -> Scenario:
     kw["effects"] = tuple(_effect(e, i) for i, e in enumerate(_list(d, "effects")))
     if "gait" in d:
         kw["gait"] = _gait(d["gait"])
+    if "tracking" in d:
+        kw["tracking"] = _tracking(d["tracking"], kw.get("speed_mps", 0.05))
     if "terrain_map" in d:
         tm = _obj(d["terrain_map"], "terrain_map", ("uncertainty_m", "height_error_m"))
         u = _num(tm, "uncertainty_m", "terrain_map", 0.01, 0.0, 0.2)
@@ -445,6 +452,29 @@ def _gait(g: Any) -> GaitParams:
         return GaitParams(**kw).validate()
     except ValueError as exc:
         raise _err("gait", str(exc)) from None
+
+
+def _tracking(t: Any, speed: float) -> tuple[tuple[str, Any], ...]:
+    # The speed comes from ``speed_mps``: one way to set it.
+    allowed = tuple(k for k in TrackingParams.__dataclass_fields__ if k != "speed")
+    t = _obj(t, "tracking", allowed)
+    defaults = TrackingParams()
+    kw: dict[str, Any] = {}
+    for k, v in t.items():
+        want = type(getattr(defaults, k))
+        if want is bool or want is str:
+            if not isinstance(v, want):
+                raise _err(f"tracking.{k}", f"expected a {want.__name__}, got {v!r}")
+            kw[k] = v
+        elif isinstance(v, bool) or not isinstance(v, int | float):
+            raise _err(f"tracking.{k}", f"expected a number, got {v!r}")
+        else:
+            kw[k] = float(v)
+    try:
+        TrackingParams(speed=max(float(speed), 1e-3), **kw).validate()
+    except ValueError as exc:
+        raise _err("tracking", str(exc)) from None
+    return tuple(sorted(kw.items()))
 
 
 def _mission(m: Any, field_pts: Any) -> Mission:

@@ -105,3 +105,15 @@ def test_defaults_and_later_keys_are_accepted() -> None:
                          ids=lambda p: p.name)
 def test_shipped_scenarios_parse(path: Path) -> None:
     load_scenario(path)
+
+
+def test_tracking_block_overrides_the_tracker_and_is_validated() -> None:
+    base = {"mission": {"type": "path", "points": [[0, 0], [1, 0]]}}
+    sc = parse_scenario({**base, "tracking": {"connector_mode": "crab", "kp_lateral": 10}})
+    assert dict(sc.tracking) == {"connector_mode": "crab", "kp_lateral": 10.0}
+    for bad, key in (({"speed": 0.1}, "tracking.speed"),
+                     ({"kp_lateral": "x"}, "tracking.kp_lateral"),
+                     ({"connector_turn": 1}, "tracking.connector_turn"),
+                     ({"kp_heading": -1.0}, "tracking")):
+        with pytest.raises(ScenarioError, match=key):
+            parse_scenario({**base, "tracking": bad})

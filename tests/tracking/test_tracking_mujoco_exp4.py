@@ -9,33 +9,30 @@ SPEC §4 / thesis 7.5: the transverse error stays "mostly below 0.02 m"; the iss
 
 from __future__ import annotations
 
-import functools
+import json
 from pathlib import Path
 
 import pytest
 
 import sim.run
-from robot_server.tracking import TrackingParams
 from sim.effects import Backlash, FootSlip
-from sim.scenario import load_scenario
+from sim.scenario import parse_scenario
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "exp4_coverage_field.json"
 
 pytestmark = pytest.mark.slow
 
 
-def _run(tmp: Path, monkeypatch: pytest.MonkeyPatch | None = None, **params: object) -> dict:
-    """Summary of the EXP-4 replica on MuJoCo; ``params`` override the tracker's defaults
-    (the scenario format has no tracking key yet, so the runner's ``TrackingParams`` is
-    re-bound to the same class with other defaults)."""
-    sc = load_scenario(SCENARIO)
+def _run(tmp: Path, **tracking: object) -> dict:
+    """Summary of the EXP-4 replica on MuJoCo; ``tracking`` goes into the scenario's
+    ``tracking`` block (``TrackingParams`` overrides)."""
+    d = json.loads(SCENARIO.read_text())
+    if tracking:
+        d["tracking"] = tracking
+    sc = parse_scenario(d)
     # The scenario is not weakened: EKF on DGPS, backlash, foot slip, rough ground.
     assert sc.localization == "ekf" and sc.terrain.type == "rough"
     assert {type(e) for e in sc.effects} == {Backlash, FootSlip}
-    if params:
-        assert monkeypatch is not None
-        monkeypatch.setattr(sim.run, "TrackingParams",
-                            functools.partial(TrackingParams, **params))
     return sim.run.run_scenario(sc, tmp, backend="mujoco", progress=False, plots=False)
 
 
@@ -55,9 +52,9 @@ def test_exp4_on_mujoco_transverse_error_within_2cm_for_95_percent(spin_run: dic
 
 
 def test_exp4_on_mujoco_crab_connectors_keep_coverage_and_accuracy(
-    spin_run: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    spin_run: dict, tmp_path: Path
 ) -> None:
-    crab = _run(tmp_path, monkeypatch, connector_mode="crab")
+    crab = _run(tmp_path, connector_mode="crab")
     spin = spin_run
     print(f"EXP-4 on MuJoCo: spin-turn-spin {spin['sim_time_s']:.1f} s, "
           f"within 2 cm {spin['sweep_within_2cm_fraction']:.3f}; crab connectors "
