@@ -29,6 +29,7 @@ import math
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -187,8 +188,13 @@ class Simulation:
 
 
 def build_simulation(sc: Scenario, backend: str | None = None, *, robot_id: str = "silo6",
-                     mission_id: str | None = None, next_seq: int = 1) -> Simulation:
+                     mission_id: str | None = None, next_seq: int = 1,
+                     localizer_factory: Callable[..., Any] | None = None) -> Simulation:
     """Build the simulated robot of ``sc`` (``backend`` overrides the scenario's).
+
+    ``localizer_factory(kind, robot, config, datum)`` builds the localizer the controller
+    trusts (default ``robot_server.localization.make_localizer``); experiments pass one that
+    runs several estimators side by side.
 
     With ``sc.detection`` the feet only land on swept ground: the terrain map is built with
     ``require_swept`` and the start footprint is marked swept before the gait is built; the
@@ -219,7 +225,8 @@ def build_simulation(sc: Scenario, backend: str | None = None, *, robot_id: str 
     if sc.localization != "truth":
         cfg = LocalizationConfig.from_dict(sc.localization_config).with_start(
             sc.start.x, sc.start.y, math.radians(sc.start.yaw_deg))
-        localizer = make_localizer(sc.localization, robot, cfg, sc.datum)
+        localizer = (localizer_factory or make_localizer)(sc.localization, robot, cfg,
+                                                          sc.datum)
     ctrl = Controller(robot, gait, localizer, terrain_height=tmap.height, detection=detection)
     return Simulation(sc, robot, world, port, tmap, gait, localizer, ctrl, detector, detection,
                       first)
@@ -261,12 +268,15 @@ def _driver(sc: Scenario, world: World) -> Any:
 # ---------------------------------------------------------------------- the run
 def run_scenario(sc: Scenario, out_dir: str | Path, backend: str | None = None,
                  progress: bool = True, plots: bool = True,
-                 source: str | None = None) -> dict:
-    """Run ``sc`` and write the contract's files into ``out_dir``; returns the summary."""
+                 source: str | None = None,
+                 localizer_factory: Callable[..., Any] | None = None) -> dict:
+    """Run ``sc`` and write the contract's files into ``out_dir``; returns the summary.
+    ``localizer_factory`` as in ``build_simulation``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
-    sim = build_simulation(sc, backend, mission_id=Path(source).stem if source else None)
+    sim = build_simulation(sc, backend, mission_id=Path(source).stem if source else None,
+                           localizer_factory=localizer_factory)
     world, port, tmap, ctrl = sim.world, sim.port, sim.terrain, sim.controller
     det = sim.detection
     first = sim.first

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -111,13 +110,8 @@ def run_experiment(name: str, out_dir: Path, quiet: bool = True) -> ExperimentRe
         recorder.append(rec)
         return rec
 
-    original: Callable = runner.make_localizer
-    runner.make_localizer = factory  # type: ignore[assignment]
-    try:
-        runner.run_scenario(sc, out_dir / name, progress=not quiet, plots=False,
-                            source=str(SCENARIOS / file))
-    finally:
-        runner.make_localizer = original  # type: ignore[assignment]
+    runner.run_scenario(sc, out_dir / name, progress=not quiet, plots=False,
+                        source=str(SCENARIOS / file), localizer_factory=factory)
     rows = recorder[0].rows
     t = np.array([r[0] for r in rows])
     idx = np.unique(np.linspace(0, len(rows) - 1, n_stops).round().astype(int))
