@@ -31,6 +31,14 @@ from sim.world import World  # noqa: E402
 LEG_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
 
+def _save(fig: Any, path: Path) -> Path:
+    """Lay out, write (110 dpi) and close ``fig``; returns ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def gait_diagram(t: np.ndarray, support: np.ndarray, path: Path,
                  window_s: float = 60.0) -> Path:
     """Gait timing diagram of the first ``window_s`` [s]: one row per leg (1 at the top),
@@ -49,10 +57,7 @@ def gait_diagram(t: np.ndarray, support: np.ndarray, path: Path,
     ax.set_xlabel("t [s]")
     ax.set_title("Gait diagram (solid: support, dashed: transfer)")
     ax.grid(axis="x", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def margins(t: np.ndarray, m: np.ndarray, me_min: float, path: Path) -> Path:
@@ -71,10 +76,7 @@ def margins(t: np.ndarray, m: np.ndarray, me_min: float, path: Path) -> Path:
     a2.set_xlabel("t [s]")
     a2.legend(loc="upper right", fontsize=8)
     a2.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def footholds_map(world: World, footholds: np.ndarray, track: np.ndarray, path: Path,
@@ -106,10 +108,7 @@ def footholds_map(world: World, footholds: np.ndarray, track: np.ndarray, path: 
     ax.set_title("Footholds and forbidden zones (filled: zone, ring: safety disc)")
     ax.legend(loc="best", fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def alarms_map(world: World, alarms: np.ndarray, feet: np.ndarray, terrain: Any,
@@ -149,10 +148,7 @@ def alarms_map(world: World, alarms: np.ndarray, feet: np.ndarray, terrain: Any,
     ax.set_title("Alarms, mines, footholds (shaded: swept ground)")
     ax.legend(loc="best", fontsize=7)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def localization_map(traj: np.ndarray, path: Path, *, planned: list | None = None,
@@ -203,7 +199,4 @@ def localization_map(traj: np.ndarray, path: Path, *, planned: list | None = Non
     a2.set_title("Localization error over distance")
     a2.legend(loc="upper left", fontsize=8)
     a2.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

@@ -13,7 +13,6 @@ import msgspec
 import pytest
 from zenoh_harness import (
     ROOT,
-    RobotProcess,
     StateLog,
     client_session,
     free_port,
@@ -31,20 +30,6 @@ PERIOD = 0.1
 
 def moved(a: m.Pose, b: m.Pose) -> float:
     return math.hypot(a.x - b.x, a.y - b.y)
-
-
-@pytest.fixture
-def robot(tmp_path):
-    procs: list[RobotProcess] = []
-
-    def start(rid: str = "silo6", **kw) -> RobotProcess:
-        p = RobotProcess(tmp_path, rid, **kw)
-        procs.append(p)
-        return p
-
-    yield start
-    for p in procs:
-        p.stop()
 
 
 def test_coverage_mission_load_start_pause_resume_finish(robot, tmp_path):

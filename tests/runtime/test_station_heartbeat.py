@@ -9,28 +9,13 @@ from __future__ import annotations
 
 import re
 
-import pytest
-from zenoh_harness import RobotProcess, StateLog, client_session, wait_for, wait_ready
+from zenoh_harness import StateLog, client_session, wait_for, wait_ready
 
 from protocol import keys
 from protocol import messages as m
 from protocol.client import RobotClient, StationHeartbeat
 
 LONG_PATH = [[0.5, 0.5], [2.5, 0.5]]
-
-
-@pytest.fixture
-def robot(tmp_path):
-    procs: list[RobotProcess] = []
-
-    def start(rid: str = "silo6", **kw) -> RobotProcess:
-        p = RobotProcess(tmp_path, rid, **kw)
-        procs.append(p)
-        return p
-
-    yield start
-    for p in procs:
-        p.stop()
 
 
 def _start_mission(c: RobotClient) -> None:
