@@ -84,6 +84,15 @@ class SensorFrame:
     """Backend-specific extras (e.g. detector readings); keys documented by the backend."""
 
 
+def checked_joint_targets(joint_targets: np.ndarray) -> np.ndarray:
+    """A copy of ``joint_targets`` as a float (6, 3) array [rad]; ValueError unless finite
+    and of that shape (what every ``HardwarePort.command`` accepts)."""
+    q = np.asarray(joint_targets, dtype=float)
+    if q.shape != (6, 3) or not np.isfinite(q).all():
+        raise ValueError(f"joint_targets must be a finite (6, 3) array, got {q.shape}")
+    return q.copy()
+
+
 @runtime_checkable
 class HardwarePort(Protocol):
     """A robot (real or simulated) as the control loop sees it.

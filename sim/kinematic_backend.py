@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from robot_server.model import SILO6
-from robot_server.port import BodyPose, SensorFrame
+from robot_server.port import BodyPose, SensorFrame, checked_joint_targets
 from sim.detector import DetectorHead
 from sim.effects import Backlash, Effect, FootSlip, gait_state
 from sim.world import World
@@ -170,10 +170,7 @@ class KinematicBackend:
 
     def command(self, joint_targets: np.ndarray) -> None:
         """Set the joint targets (6, 3) [rad]; they are reached at the next ``step``."""
-        q = np.asarray(joint_targets, dtype=float)
-        if q.shape != (6, 3) or not np.isfinite(q).all():
-            raise ValueError(f"joint_targets must be a finite (6, 3) array, got {q.shape}")
-        self._q = q.copy()
+        self._q = checked_joint_targets(joint_targets)
 
     def command_arm(self, t: np.ndarray, head_body: np.ndarray) -> None:
         """``robot_server.port.ScanningPort``: the detector head's path for the next period,

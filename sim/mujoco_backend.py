@@ -53,7 +53,7 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from robot_server.model import LEG_NAMES, SILO6, TRIPODS
-from robot_server.port import BodyPose, SensorFrame
+from robot_server.port import BodyPose, SensorFrame, checked_joint_targets
 from sim import mjcf
 from sim.detector import DetectorHead
 from sim.effects import Backlash, FootSlip, gait_state
@@ -472,10 +472,7 @@ class MujocoBackend:
 
     def command(self, joint_targets: np.ndarray) -> None:
         """Set the joint position targets (6, 3) [rad] of the servos (clamped to ctrlrange)."""
-        q = np.asarray(joint_targets, dtype=float)
-        if q.shape != (6, 3) or not np.isfinite(q).all():
-            raise ValueError(f"joint_targets must be a finite (6, 3) array, got {q.shape}")
-        self._q_cmd = q.copy()
+        self._q_cmd = checked_joint_targets(joint_targets)
         self._hold[:] = np.nan
         self._apply_ctrl()
 
