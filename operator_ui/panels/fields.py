@@ -465,7 +465,8 @@ class FieldsPanel:
             h.value = ""
         self.editing.value = "boundary"
         self._show_selected(NEW_FIELD)
-        self.status.content = ""
+        # Said after the form is cleared: what the operator types from now on stays.
+        self._status("info", "New field: type its name, then add its vertices.")
         self.vertex_error.content = ""
         self._redraw()
 

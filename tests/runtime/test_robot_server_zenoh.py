@@ -5,17 +5,16 @@ from __future__ import annotations
 
 import math
 import signal
-import subprocess
 import sys
 import textwrap
 
 import msgspec
 import pytest
 from harness import (
-    ROOT,
+    Hub,
+    Proc,
     StateLog,
     client_session,
-    free_port,
     wait_for,
     wait_ready,
     write_scenario,
@@ -174,41 +173,47 @@ def test_estop_holds_still_within_two_control_periods(robot):
 
 
 STATION_SCRIPT = textwrap.dedent("""
-    import sys, time
+    import os, sys, time
     from protocol import messages as m
     from protocol.client import Station
     from protocol.session import SessionOptions, open_session
     s = open_session(SessionOptions(connect=(sys.argv[1],)))
     st = Station(s, "field-station")
     c = st.robot(sys.argv[2], timeout_s=20)
-    for _ in range(300):
-        try:
-            if c.call("config").ok:
-                break
-        except Exception:
-            time.sleep(0.1)
     pts = [[0.5, 0.5], [2.5, 0.5]]
-    assert c.call("mission.load", m.MissionLoadRequest(
-        mission=m.PathMission(points=pts), mission_id="long")).ok
-    assert c.call("mission.start").ok
-    print("started", flush=True)
+    # The robot takes commands once it counts this station (its first heartbeat): retry
+    # until it does, and say why when it never does (Zenoh's threads would keep a failed
+    # script alive, so it leaves with os._exit).
+    deadline, why = time.monotonic() + 60, "no reply"
+    while time.monotonic() < deadline:
+        try:
+            load = c.call("mission.load", m.MissionLoadRequest(
+                mission=m.PathMission(points=pts), mission_id="long"))
+            start = c.call("mission.start") if load.ok else load
+            if start.ok:
+                print("started", flush=True)
+                break
+            why = start.error
+        except Exception as e:
+            why = repr(e)
+        time.sleep(0.2)
+    else:
+        print(f"failed: {why}", flush=True)
+        os._exit(1)
     time.sleep(600)
 """)
 
-
-def test_killing_the_station_pauses_and_a_returning_station_resumes(robot):
+def test_killing_the_station_pauses_and_a_returning_station_resumes(robot, tmp_path):
     r = robot(rate=5.0)
-    station = subprocess.Popen([sys.executable, "-c", STATION_SCRIPT, r.endpoint, r.rid],
-                               cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    station = Proc("station", [sys.executable, "-c", STATION_SCRIPT, r.endpoint, r.rid],
+                   tmp_path / "station.log", ready="started")
     try:
-        assert station.stdout.readline().strip() == "started"
         with client_session(r.endpoint) as s:
             c = RobotClient(s, r.rid, timeout_s=10)  # an observer: no station token
             log = StateLog(c)
             log.wait(lambda st: st.safety.state == "mission" and st.safety.stations == 1, 20,
                      "the mission to run with one station")
-            station.kill()  # the station's session dies without saying goodbye
-            station.wait()
+            station.kill9()  # the station's session dies without saying goodbye
             paused = log.wait(lambda st: st.safety.state == "paused", 10, "link-loss pause")
             assert paused.safety.reason == "station_link_lost"
             assert paused.safety.stations == 0
@@ -224,9 +229,7 @@ def test_killing_the_station_pauses_and_a_returning_station_resumes(robot):
             resumed = log.wait(lambda st: st.tick >= reply.safety.tick + 40, 10, "resume")
             assert resumed.true_pose.x > later.true_pose.x + 0.01
     finally:
-        if station.poll() is None:
-            station.kill()
-            station.wait()
+        station.kill9()
 
 
 @pytest.mark.parametrize("topology", ["direct", "hub"])
@@ -235,22 +238,18 @@ def test_two_robots_one_station_commands_reach_only_the_addressed_robot(robot, t
     hub = None
     extra: tuple[str, ...] = ()
     if topology == "hub":
-        hub_ep = f"tcp/127.0.0.1:{free_port()}"
-        hub = subprocess.Popen([sys.executable, "-m", "protocol.hub", "--listen", hub_ep],
-                               cwd=ROOT, stdout=subprocess.PIPE, text=True)
-        assert hub.stdout.readline().startswith("hub listening")
-        extra = ("--connect", hub_ep)
+        hub = Hub(tmp_path)
+        extra = ("--connect", hub.endpoint)
     r1 = robot("r1", rate=5.0, args=extra)
     r2 = robot("r2", rate=5.0, args=extra, scenario=write_scenario(tmp_path, "r2.json", start={
         "x": 1.5, "y": 1.0, "yaw_deg": 90}))
     assert r1.port != r2.port
-    endpoints = (hub_ep,) if hub else (r1.endpoint, r2.endpoint)
+    endpoints = (hub.endpoint,) if hub else (r1.endpoint, r2.endpoint)
     try:
         _two_robots(endpoints, r1, r2)
     finally:
         if hub is not None:
-            hub.terminate()
-            hub.wait(10)
+            hub.stop()
 
 
 def _two_robots(endpoints, r1, r2):

@@ -321,11 +321,17 @@ def save_shot(page: object, tmp_path: Path, name: str) -> bytes:
     return png
 
 
+def new_field(page: object) -> None:
+    """Press *New field* and wait until the station has cleared the form (its status line
+    says so): text typed before that would be cleared with it."""
+    page.get_by_role("button", name="New field").click()  # type: ignore[attr-defined]
+    page.get_by_text("New field: type its name").wait_for()  # type: ignore[attr-defined]
+
+
 def type_field(page: object, name: str, field: list = FIELD) -> None:
     """New field, its name, country, region and vertices typed as a list."""
     page.get_by_role("tab", name="Fields").click()  # type: ignore[attr-defined]
-    page.get_by_role("button", name="New field").click()  # type: ignore[attr-defined]
-    page.get_by_text("Boundary (0)").wait_for()  # type: ignore[attr-defined]
+    new_field(page)
     fill(page, "Name", name)
     fill(page, "Country", "Spain")
     fill(page, "Region", "Madrid")

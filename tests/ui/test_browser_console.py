@@ -27,6 +27,7 @@ from .conftest import (
     console_of,
     fill,
     launch_page,
+    new_field,
     project_page,
     save_shot,
     set_camera,
@@ -165,7 +166,7 @@ def geojson_feature(ring_lonlat: list[tuple[float, float]], name: str) -> str:
 def test_imports_take_the_datum_and_name_from_the_file(console_page) -> None:
     st, page, con = console_page
     page.get_by_role("tab", name="Fields").click()
-    page.get_by_role("button", name="New field").click()
+    new_field(page)
     form = Datum()  # the form's default datum (the thesis's test point)
     # A 30 × 20 m field 20 km east of the form's datum, named in its properties.
     far = [form.local_to_latlon(20_000.0 + x, y) for x, y in
@@ -187,7 +188,7 @@ def test_imports_take_the_datum_and_name_from_the_file(console_page) -> None:
     assert d.epsg == 32630 and abs(d.easting - (form.easting + 20_000)) < 1.0
 
     # Swapped [lat, lon] of a field near the form's datum: refused, nothing changes.
-    page.get_by_role("button", name="New field").click()
+    new_field(page)
     fill(page, "Origin easting [m]", f"{form.easting}")  # (a new field keeps the datum)
     fill(page, "Origin northing [m]", f"{form.northing}")
     wait_for(lambda: con.fields.datum() == form, 10, "the form's datum back")

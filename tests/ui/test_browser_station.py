@@ -29,6 +29,7 @@ from .conftest import (
     console_of,
     fill,
     gui_input,
+    new_field,
     project,
     project_page,
     save_shot,
@@ -256,8 +257,7 @@ def test_two_tabs_have_their_own_forms_and_one_control_owner(system, open_page,
     # Tab 2: "New field" leaves tab 1's draft and scene alone; the saved field appears in
     # its list; selecting it does not wipe the robot's swept shading.
     draft1 = list(c1.fields.draft.boundary)
-    page2.get_by_role("button", name="New field").click()
-    page2.get_by_text("Boundary (0)").wait_for()
+    new_field(page2)
     assert c1.fields.draft.boundary == draft1 and c1.fields.name.value == "Shared field"
     assert c1.fields.notes.value.strip() == "tab one's notes"
     swept = st.scene.swept_fraction(rid)
