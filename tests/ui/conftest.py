@@ -213,7 +213,12 @@ def launch_page(playwright_driver: object, url: str, contexts: list, dirs: list)
         " document.head.appendChild(s); });")
     page = ctx.new_page()
     page.set_default_timeout(BROWSER_TIMEOUT_MS)
-    page.goto(url)
+    # viser's fixedDpr: the 3D canvas at half resolution (a quarter of the pixels). CI's
+    # Chromium renders WebGL in software on the same two cores as the tests, and every page
+    # action waits for the renderer's main thread: this halved the browser tests' time. The
+    # tests check what the station shows, not the rendering's sharpness (pixel checks scale by
+    # the canvas's reported size).
+    page.goto(url + ("&" if "?" in url else "?") + "fixedDpr=0.5")
     # The panel's own controls arrive over the websocket: seeing them means connected
     # (viser shows "Connected" only while the server label is empty; ours is "DYLEMA").
     page.get_by_role("button", name="E-STOP", exact=True).wait_for()
