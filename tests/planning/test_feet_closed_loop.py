@@ -16,15 +16,19 @@ from sim.scenario import parse_scenario
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("name", "field", "seed"), [
-    ("rectangle 6 m × 5 m", [[0, 0], [6, 0], [6, 5], [0, 5]], 1),
-    # CI runs the rectangle; the L (36 m², ~95 s) with the long suite.
-    pytest.param("L 8 m × 6 m", [[0, 0], [8, 0], [8, 3], [4, 3], [4, 6], [0, 6]], 2,
+@pytest.mark.parametrize(("name", "field", "seed", "mine_every_m"), [
+    # CI runs a 12 m² rectangle (four lanes, turns at both ends); the 30 m² rectangle and
+    # the 36 m² L (1-2 min each, issue 13's field sizes) with the long suite.
+    ("rectangle 4 m × 3 m", [[0, 0], [4, 0], [4, 3], [0, 3]], 1, 2.0),
+    pytest.param("rectangle 6 m × 5 m", [[0, 0], [6, 0], [6, 5], [0, 5]], 1, 4.0,
+                 marks=pytest.mark.long),
+    pytest.param("L 8 m × 6 m", [[0, 0], [8, 0], [8, 3], [4, 3], [4, 6], [0, 6]], 2, 4.0,
                  marks=pytest.mark.long),
 ])
 def test_multi_lane_survey_runs_to_the_end_on_swept_ground(tmp_path: Path, name: str,
-                                                          field: list, seed: int) -> None:
-    sc, path = survey_scenario(field, 0.75, seed)
+                                                          field: list, seed: int,
+                                                          mine_every_m: float) -> None:
+    sc, path = survey_scenario(field, 0.75, seed, mine_every_m=mine_every_m)
     assert sum(1 for s in path if s.kind.value == "sweep") >= 4  # multi-lane, turns at both ends
     s = run_scenario(parse_scenario(sc), tmp_path / "run", progress=False, plots=False)
     # The mission ran to its end, and no foot came down on ground not swept at the time, nor
@@ -34,8 +38,8 @@ def test_multi_lane_survey_runs_to_the_end_on_swept_ground(tmp_path: Path, name:
     assert s["mine_touchdowns"] == 0 and s["mines_found"] == s["mines_total"] > 0
     assert s["swept_field_fraction"] >= 0.98, (name, s["swept_field_fraction"])
     # The planner's mission-time estimate (the station's and the robot's ETA) is within 15 %
-    # of the simulated time (measured: −6 % on the rectangle, −8 % on the L; the gait's own
-    # stops and the start-up of each walk are not modelled).
+    # of the simulated time (measured: −6 % on the 6 m × 5 m rectangle, −8 % on the L; the
+    # gait's own stops and the start-up of each walk are not modelled).
     eta = mission_time(path, sc["speed_mps"]).total_s
     assert abs(eta / s["sim_time_s"] - 1.0) < 0.15, (name, eta, s["sim_time_s"])
 
