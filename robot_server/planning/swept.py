@@ -15,6 +15,12 @@ from shapely.geometry.base import BaseGeometry
 
 from robot_server.planning.path import CoveragePath, SegmentKind
 
+TRACK_TOLERANCE_M = 0.005
+"""A body track is simplified by this much [m] (Douglas-Peucker) before it is buffered: a
+survey's track is ~10 points per second of millimetre steps, and GEOS's buffer of the raw line
+of a 10 m × 10 m field (10⁵ self-overlapping points) ran for minutes and took gigabytes. 5 mm
+moves the band's edge by at most 5 mm against a swath of 0.5–1 m."""
+
 
 def swept_area(
     track: CoveragePath | Sequence[tuple[float, float]] | np.ndarray,
@@ -52,14 +58,21 @@ def swept_area(
         return shapely.Polygon()
     if len(pts) == 1:
         return Point(pts[0]).buffer(half, quad_segs=8)
-    body = LineString(pts).buffer(half, quad_segs=8)
+    body = _buffered(pts, half)
     if yaw is None or not ahead_m > 0:
         return body
     th = np.asarray(yaw, dtype=float)
     if th.shape != (len(pts),):
         raise ValueError(f"yaw: expected ({len(pts)},) headings, got shape {th.shape}")
     front = pts + ahead_m * np.c_[np.cos(th), np.sin(th)]
-    return body.union(LineString(front).buffer(half, quad_segs=8))
+    return body.union(_buffered(front, half))
+
+
+def _buffered(pts: np.ndarray, half: float) -> BaseGeometry:
+    """The line through ``pts`` (N, 2), simplified by ``TRACK_TOLERANCE_M``, buffered by
+    ``half`` [m]."""
+    line = LineString(pts).simplify(TRACK_TOLERANCE_M, preserve_topology=False)
+    return line.buffer(half, quad_segs=8)
 
 
 def coverage_fraction(

@@ -273,3 +273,29 @@ def test_replan_names_a_cell_cut_off_by_a_new_obstacle() -> None:
     with pytest.raises(ValueError, match="unreachable cell"):
         replan_coverage(field, path, swept=swept_area(done, SWATH), start=done.segments[0].end,
                         new_obstacles=[wall], params=params)
+
+
+def test_a_body_track_of_millimetre_steps_is_buffered_as_its_line() -> None:
+    """``swept_area`` of a walked track (steps of ~5 mm with 2 mm of jitter, as the runner
+    records a survey) simplifies the line before buffering it: the area is the raw line's
+    within 0.1 %, and a whole 10 m × 10 m survey's track (26,000 points; raw: 23 s, 2.8 GB)
+    is buffered at all."""
+    rng = np.random.default_rng(3)
+    lanes = []
+    for k, y in enumerate(np.arange(0.4, 3.0, SWATH)):
+        xs = np.arange(0.4, 3.6, 0.0045)
+        lanes.append(np.c_[xs[::-1] if k % 2 else xs, np.full_like(xs, y)])
+    track = np.vstack(lanes) + rng.normal(0.0, 0.002, (sum(map(len, lanes)), 2))
+    raw = LineString(track).buffer(SWATH / 2, quad_segs=8)
+    assert swept_area(track, SWATH).area == pytest.approx(raw.area, rel=1e-3)
+    lanes, ys = [], np.arange(0.4, 10.0, 0.7)  # 5 cm of overlap, as planned lanes have
+    for k, y in enumerate(ys):
+        xs = np.arange(0.4, 9.6, 0.0045)
+        lanes.append(np.c_[xs[::-1] if k % 2 else xs, np.full_like(xs, y)])
+    survey = np.vstack(lanes) + rng.normal(0.0, 0.002, (sum(map(len, lanes)), 2))
+    band = swept_area(survey, SWATH)
+    # Lanes overlapping: the band is their box grown by half a swath, less the rounded outer
+    # corners of the turns (< 1 %).
+    assert band.contains(box(0.4, 0.4, 9.59, ys[-1]))
+    h = SWATH / 2
+    assert band.area == pytest.approx(box(0.4 - h, 0.4 - h, 9.6 + h, ys[-1] + h).area, rel=0.015)
