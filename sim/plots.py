@@ -162,7 +162,7 @@ def localization_map(traj: np.ndarray, path: Path, *, planned: list | None = Non
     ``traj`` (n, ≥ 9): the ``trajectory.csv`` columns t, x, y, yaw, x_est, y_est, yaw_est,
     var_x, var_y [m, m², world frame].
     """
-    from shapely.geometry import LineString
+    from robot_server.planning import swept_area
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 5))
     xy, est = traj[:, 1:3], traj[:, 4:6]
@@ -170,7 +170,7 @@ def localization_map(traj: np.ndarray, path: Path, *, planned: list | None = Non
         a1.add_patch(MplPolygon(np.asarray(world.field.exterior.coords), fill=False,
                                 ec="0.3", lw=1, ls=":"))
     if sensor_width_m and len(xy) > 1:
-        swept = LineString(xy).buffer(sensor_width_m / 2)
+        swept = swept_area(xy, sensor_width_m)  # the track simplified first: long runs
         for poly in getattr(swept, "geoms", [swept]):
             a1.add_patch(MplPolygon(np.asarray(poly.exterior.coords), fc="tab:green",
                                     ec="none", alpha=0.15))
