@@ -307,7 +307,7 @@ def test_two_tabs_have_their_own_forms_and_one_control_owner(system, open_page,
 @pytest.mark.long  # while it is xfail: 5-10 min of a known robot-side failure is not for CI
 @pytest.mark.xfail(strict=False, reason=(
     "12-23: the demo mission stops at 86 % (481 s after the start) on localization integrity, "
-    "the protection level at the alert limit during an RTK-float episode; the ETA at the start "
+    "the protection level at the alert limit (an RTK-float episode?); the ETA at the start "
     "(499 s) was -11 % of the duration extrapolated from there"))
 def test_eta_is_within_15_percent_of_the_real_mission_time(system, open_page,
                                                           tmp_path: Path) -> None:
