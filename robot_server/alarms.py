@@ -45,6 +45,9 @@ class AlarmParams:
       samples above it still join an open cluster (hysteresis) and refine its position.
     - ``link_radius_m``: a sample within this of a cluster sample joins it.
     - ``close_after_s``: a cluster with no new sample for this long closes.
+    - ``max_open_s``: a cluster open this long closes even while samples keep coming (a robot
+      held beside an object keeps sweeping it: the cluster and its provisional zones would
+      stay forever).
     - ``min_hits`` >= 1 hits to confirm a cluster (a single noise spike is dropped).
     - ``peak_radius_m`` local-maximum radius; ``separation_m`` two peaks closer than this
       are one object; ``duplicate_radius_m`` a new alarm this close to an earlier alarm of
@@ -83,6 +86,9 @@ class AlarmParams:
                              "a sample this close to a cluster sample joins it [m]")] = 0.15
     close_after_s: Annotated[float, Meta(gt=0.0, description=
                              "a cluster with no new sample this long closes [s]")] = 5.5
+    max_open_s: Annotated[float, Meta(gt=0.0, description=
+                          "a cluster open this long closes even while samples keep coming "
+                          "[s]")] = 30.0
     min_hits: Annotated[int, Meta(ge=1, description="hits that confirm a cluster")] = 2
     peak_radius_m: Annotated[float, Meta(gt=0.0, description="local-maximum radius [m]")] = \
         0.15
@@ -703,7 +709,8 @@ class AlarmMerger:
             c.fresh = False
         if now is None:
             now = float(t[-1]) if len(t) else -np.inf
-        closing = [c for c in self._open if now - c.t_last > p.close_after_s]
+        closing = [c for c in self._open if now - c.t_last > p.close_after_s
+                   or now - c.t[0] > p.max_open_s]
         alarms = self._close(closing)
         oldest = min((c.t[0] for c in self._open), default=now) - p.close_after_s
         self._quiet = [q for q in self._quiet if len(q[0]) and q[0][-1] >= oldest]
@@ -754,6 +761,11 @@ class AlarmMerger:
         rad = self._zone_radius(sig, True)
         for x, y in xy_h[~np.any(stronger, axis=1)]:
             if any(np.hypot(x - zx, y - zy) <= 0.02 for zx, zy in c.zones_at):
+                continue
+            # An object already alarmed has its final zone: passes over it again (a robot
+            # held beside it keeps sweeping it) must not pile provisional zones, twice its
+            # size, around it — they held the robot that kept the cluster open (issue 13).
+            if any(np.hypot(x - ax, y - ay) < p.duplicate_radius_m for ax, ay in self._alarm_xy):
                 continue
             c.zones_at.append((float(x), float(y)))
             out.append(ForbiddenZone(x=float(x), y=float(y), radius=rad,
