@@ -636,6 +636,12 @@ class AlarmMerger:
     def open_clusters(self) -> int:
         return len(self._open)
 
+    def _near_alarm(self, x: float, y: float) -> bool:
+        """Whether (x, y) [m] lies within ``duplicate_radius_m`` of an alarm already given:
+        the same object seen again."""
+        r = self.params.duplicate_radius_m
+        return any(np.hypot(x - ax, y - ay) < r for ax, ay in self._alarm_xy)
+
     def _zone_radius(self, sigma: float, provisional: bool) -> float:
         p = self.params
         extra = p.provisional_margin_m if provisional else 0.0
@@ -765,7 +771,7 @@ class AlarmMerger:
             # An object already alarmed has its final zone: passes over it again (a robot
             # held beside it keeps sweeping it) must not pile provisional zones, twice its
             # size, around it — they held the robot that kept the cluster open (issue 13).
-            if any(np.hypot(x - ax, y - ay) < p.duplicate_radius_m for ax, ay in self._alarm_xy):
+            if self._near_alarm(x, y):
                 continue
             c.zones_at.append((float(x), float(y)))
             out.append(ForbiddenZone(x=float(x), y=float(y), radius=rad,
@@ -781,8 +787,7 @@ class AlarmMerger:
         pending = sorted(self._deferred, key=lambda d: sigma_radius(d[3]))
         while pending:
             c, i, pos, fit_cov, sig = pending.pop(0)
-            if not any(np.hypot(pos[0] - ax, pos[1] - ay) < self.params.duplicate_radius_m
-                       for ax, ay in self._alarm_xy):
+            if not self._near_alarm(pos[0], pos[1]):
                 alarms.append(self._record(c, i, pos, fit_cov, sig))
         self._deferred = []
         return MergeResult(tuple(alarms), (), self._withdrawn(closing))
@@ -836,8 +841,7 @@ class AlarmMerger:
                 if edge[i]:
                     self.edge_dropped += 1
                     continue
-                if any(np.hypot(pos[0] - ax, pos[1] - ay) < p.duplicate_radius_m
-                       for ax, ay in self._alarm_xy):
+                if self._near_alarm(pos[0], pos[1]):
                     self.repeats += 1
                     continue
                 if v:

@@ -275,25 +275,26 @@ def test_replan_names_a_cell_cut_off_by_a_new_obstacle() -> None:
                         new_obstacles=[wall], params=params)
 
 
+def _walked_lanes(x1: float, ys: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A walked boustrophedon track (N, 2): lanes from x = 0.4 to ``x1`` at heights ``ys``,
+    steps of 4.5 mm, 2 mm of jitter."""
+    xs = np.arange(0.4, x1, 0.0045)
+    pts = np.vstack([np.c_[xs[::-1] if k % 2 else xs, np.full_like(xs, y)]
+                     for k, y in enumerate(ys)])
+    return pts + rng.normal(0.0, 0.002, pts.shape)
+
+
 def test_a_body_track_of_millimetre_steps_is_buffered_as_its_line() -> None:
     """``swept_area`` of a walked track (steps of ~5 mm with 2 mm of jitter, as the runner
     records a survey) simplifies the line before buffering it: the area is the raw line's
     within 0.1 %, and a whole 10 m × 10 m survey's track (26,000 points; raw: 23 s, 2.8 GB)
     is buffered at all."""
     rng = np.random.default_rng(3)
-    lanes = []
-    for k, y in enumerate(np.arange(0.4, 3.0, SWATH)):
-        xs = np.arange(0.4, 3.6, 0.0045)
-        lanes.append(np.c_[xs[::-1] if k % 2 else xs, np.full_like(xs, y)])
-    track = np.vstack(lanes) + rng.normal(0.0, 0.002, (sum(map(len, lanes)), 2))
+    track = _walked_lanes(3.6, np.arange(0.4, 3.0, SWATH), rng)
     raw = LineString(track).buffer(SWATH / 2, quad_segs=8)
     assert swept_area(track, SWATH).area == pytest.approx(raw.area, rel=1e-3)
-    lanes, ys = [], np.arange(0.4, 10.0, 0.7)  # 5 cm of overlap, as planned lanes have
-    for k, y in enumerate(ys):
-        xs = np.arange(0.4, 9.6, 0.0045)
-        lanes.append(np.c_[xs[::-1] if k % 2 else xs, np.full_like(xs, y)])
-    survey = np.vstack(lanes) + rng.normal(0.0, 0.002, (sum(map(len, lanes)), 2))
-    band = swept_area(survey, SWATH)
+    ys = np.arange(0.4, 10.0, 0.7)  # 5 cm of overlap, as planned lanes have
+    band = swept_area(_walked_lanes(9.6, ys, rng), SWATH)
     # Lanes overlapping: the band is their box grown by half a swath, less the rounded outer
     # corners of the turns (< 1 %).
     assert band.contains(box(0.4, 0.4, 9.59, ys[-1]))

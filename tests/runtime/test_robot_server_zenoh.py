@@ -203,6 +203,7 @@ STATION_SCRIPT = textwrap.dedent("""
     time.sleep(600)
 """)
 
+
 def test_killing_the_station_pauses_and_a_returning_station_resumes(robot, tmp_path):
     r = robot(rate=5.0)
     station = Proc("station", [sys.executable, "-c", STATION_SCRIPT, r.endpoint, r.rid],
