@@ -627,6 +627,10 @@ class AlarmMerger:
         self._quiet: list[tuple[np.ndarray, ...]] = []
         self._deferred: list[tuple[_Cluster, int, np.ndarray, np.ndarray, float]] = []
         self._alarm_xy: list[tuple[float, float]] = []
+        # Provisional zones kept for an object that waits (a pass-end or vague peak: its
+        # position, its zones) until an alarm locates it, and those such alarms released.
+        self._kept: list[tuple[np.ndarray, list[ForbiddenZone]]] = []
+        self._released: list[ForbiddenZone] = []
         self.repeats = 0
         """Closed peaks dropped as repeat detections of an earlier alarm."""
         self.edge_dropped = 0
@@ -724,8 +728,11 @@ class AlarmMerger:
 
     def _withdrawn(self, closed: list[_Cluster]) -> tuple[ForbiddenZone, ...]:
         """Provisional zones of closed clusters that the final zones replace (set by
-        ``_close``): see ``_explained_zones``."""
-        return tuple(z for c in closed for z in c.withdrawn)
+        ``_close``, see ``_explained_zones``), and the kept zones of waiting objects an
+        alarm has located since (``_record``)."""
+        out = [z for c in closed for z in c.withdrawn] + self._released
+        self._released = []
+        return tuple(out)
 
     def _explained_zones(self, c: _Cluster, xy: np.ndarray, s: np.ndarray,
                          resid: np.ndarray, located: list[np.ndarray],
@@ -833,10 +840,16 @@ class AlarmMerger:
             # provisional zones and waits (``_deferred``), reported at ``flush`` if no later
             # cluster locates it better.
             vague = [sigma_radius(fc) > p.max_fit_sigma_m for _, _, fc in peaks]
-            wait = [bool(edge[i]) or v for (i, _, _), v in zip(peaks, vague, strict=True)]
+            # A waiting peak on an object already alarmed (its arm swept it again from a
+            # pass end) waits for nothing: that alarm's final zone holds it.
+            wait = [(bool(edge[i]) or v) and not self._near_alarm(pos[0], pos[1])
+                    for (i, pos, _), v in zip(peaks, vague, strict=True)]
             kept_at = [o[1] for o, w in zip(peaks, wait, strict=True) if w]
             located = [o[1] for o, w in zip(peaks, wait, strict=True) if not w]
             c.withdrawn = self._explained_zones(c, xy, s, resid, located, kept_at)
+            for q in kept_at:
+                self._kept.append((q, [z for z in c.zones if z not in c.withdrawn and np.hypot(
+                    z.x - q[0], z.y - q[1]) < p.separation_m]))
             for (i, pos, fit_cov), v in zip(peaks, vague, strict=True):
                 if edge[i]:
                     self.edge_dropped += 1
@@ -859,6 +872,9 @@ class AlarmMerger:
         sigma = sigma_radius(cov)
         fix, hdop = c.fix[i]
         self._alarm_xy.append((float(pos[0]), float(pos[1])))
+        for entry in [k for k in self._kept if np.hypot(*(k[0] - pos)) < p.duplicate_radius_m]:
+            self._kept.remove(entry)  # located at last: its final zone replaces these
+            self._released += entry[1]
         self._deferred = [d for d in self._deferred
                           if np.hypot(*(d[2] - pos)) >= p.duplicate_radius_m]
         radius = self._zone_radius(sigma, False)

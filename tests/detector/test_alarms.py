@@ -175,3 +175,41 @@ def test_a_weak_mine_beside_a_strong_object_is_located(seed: int) -> None:
         d = min(np.hypot(a.x - ox, a.y - oy) for a in alarms)
         assert d < 0.02
     assert all(0.008 <= a.sigma_m < 0.02 for a in alarms)
+
+
+def test_an_object_swept_without_end_is_alarmed_once_and_gets_no_more_zones() -> None:
+    # A robot held beside a mine (waiting for a foothold) keeps its arm sweeping the same
+    # passes: samples never stop, so "no sample for close_after_s" never closes the
+    # cluster. It closes at max_open_s; later passes are repeats of that alarm and pile no
+    # provisional zones (twice the alarm's size) around it — those held the robot for good
+    # on the 30 m² mines-where-they-hurt survey (issue 13).
+    params = AlarmParams()
+    obj = [(0.1, 0.0, 0.03, 5.0)]
+    t1, xy1, s1 = _passes(obj, np.arange(-0.12, 0.13, 0.12))  # 3 passes, 7.2 s
+    cycles = int(np.ceil(2 * params.max_open_s / 7.2))
+    t = np.concatenate([t1 + k * 7.2 for k in range(cycles)])
+    xy, s = np.vstack([xy1] * cycles), np.concatenate([s1] * cycles)
+    merger = AlarmMerger(params=params)
+    alarms, zones, withdrawn = [], [], []
+    for i in range(0, len(t), 5):
+        r = merger.feed(t[i:i + 5], xy[i:i + 5], s[i:i + 5], np.eye(2) * 1e-4, 4, 0.8)
+        alarms += [(t[min(i + 4, len(t) - 1)], a) for a in r.alarms]
+        zones += [(t[min(i + 4, len(t) - 1)], z) for z in r.zones]
+        withdrawn += r.withdrawn
+    r = merger.flush()
+    withdrawn += r.withdrawn
+    assert len(alarms) == 1 and r.alarms == (), "one object, one alarm, however long swept"
+    t_alarm, a = alarms[0]
+    first_hit = t[np.argmax(s >= params.threshold)]
+    assert t_alarm <= first_hit + params.max_open_s + 0.2 < t[-1] - params.max_open_s
+    assert np.hypot(a.x - 0.1, a.y) < 0.02
+    late = [(tz, z) for tz, z in zones if tz >= t_alarm]
+    # Passes beside the object still rise to a local maximum of their own; none of those
+    # zones sits on the alarmed object, and each goes when its cluster closes as a repeat
+    # of the alarm — a pass-end or vague peak too, which otherwise keeps its zones for a
+    # better pass: the alarm's final zone holds the ground.
+    assert late and all(np.hypot(z.x - a.x, z.y - a.y) >= params.duplicate_radius_m
+                        for _, z in late)
+    assert all(z in withdrawn for _, z in late)
+    assert merger.repeats >= 1
+
