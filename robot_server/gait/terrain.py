@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 import msgspec
 import numpy as np
 import shapely
-from shapely.geometry import LineString, Polygon
+from shapely.geometry import LineString
 
 from protocol.messages import ForbiddenZone, TerrainGrid
 
@@ -239,7 +239,10 @@ class TerrainMap:
 
     def mark_swept_polygon(self, coords: Sequence[Sequence[float]] | np.ndarray) -> None:
         """Mark as swept the cells wholly inside the polygon ``coords`` [[x, y], ...] [m]."""
-        poly = Polygon([(float(a), float(b)) for a, b in coords])
+        ring = np.asarray(coords, dtype=float)
+        if ring.ndim != 2 or ring.shape[1] != 2 or len(ring) < 3:
+            raise ValueError("mark_swept_polygon: coords must form a valid polygon with area")
+        poly = shapely.polygons(ring)
         if not poly.is_valid or poly.area <= 0:
             raise ValueError("mark_swept_polygon: coords must form a valid polygon with area")
         self._mark(poly)
@@ -267,11 +270,14 @@ class TerrainMap:
             return
         i0, j0 = np.floor((np.array([x0, y0]) - self._swept_origin) / res).astype(int)
         i1, j1 = np.ceil((np.array([x1, y1]) - self._swept_origin) / res).astype(int)
-        ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
-        cx = self._swept_origin[0] + (ii + 0.5) * res
-        cy = self._swept_origin[1] + (jj + 0.5) * res
-        hit = shapely.contains_xy(core, cx.ravel(), cy.ravel()).reshape(ii.shape)
-        self._swept[ii[hit], jj[hit]] = True
+        # The grid holds the bounds (``_grow``): clipping only drops a rounding cell.
+        i0, j0 = max(i0, 0), max(j0, 0)
+        i1, j1 = min(i1, self._swept.shape[0]), min(j1, self._swept.shape[1])
+        ni, nj = i1 - i0, j1 - j0
+        cx = np.repeat(self._swept_origin[0] + (np.arange(i0, i1) + 0.5) * res, nj)
+        cy = np.tile(self._swept_origin[1] + (np.arange(j0, j1) + 0.5) * res, ni)
+        hit = shapely.contains_xy(core, cx, cy).reshape(ni, nj)
+        self._swept[i0:i1, j0:j1] |= hit
 
     def _grow(self, lo: np.ndarray, hi: np.ndarray) -> None:
         res = self.swept_resolution

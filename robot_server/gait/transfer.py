@@ -16,6 +16,8 @@ one set of functions serves the three gaits:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from robot_server.gait.params import GaitParams
@@ -88,8 +90,9 @@ def time_to_wall(
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     v = np.asarray(v, dtype=float)[:2]
     straight = is_straight(v, omega)
-    if straight and p.ndim == 2 and lo.shape == p.shape and hi.shape == p.shape and len(p) <= 16:
-        return _time_to_wall_straight_rows(p, lo, hi, v)
+    if p.ndim == 2 and lo.shape == p.shape and hi.shape == p.shape and len(p) <= 16:
+        return (_time_to_wall_straight_rows(p, lo, hi, v) if straight
+                else _time_to_wall_turning_rows(p, lo, hi, v, float(omega)))
     inside = np.all((p >= lo - 1e-12) & (p <= hi + 1e-12), axis=-1)
     if straight:
         # Per axis the ground moves at −v: the wall ahead of that motion is hit first.
@@ -153,6 +156,54 @@ def _time_to_wall_straight_rows(
         elif uy < -1e-15:
             t = min(t, (y0 - py) / uy)
         out.append(t if t > 0.0 else 0.0)
+    return np.array(out, dtype=float)
+
+
+def _time_to_wall_turning_rows(
+    p: np.ndarray, lo: np.ndarray, hi: np.ndarray, v: np.ndarray, omega: float
+) -> np.ndarray:
+    """``time_to_wall`` for a turn and a few points (K, 2) with their own boxes (K, 2), in
+    plain floats: the array version's roots, probe and cap, point by point (the gait asks
+    for a handful of feet several times per tick, and numpy's per-call overhead on the
+    eight-root stack cost more than the arithmetic)."""
+    vx, vy = float(v[0]), float(v[1])
+    cx, cy = -vy / omega, vx / omega
+    sigma = -1.0 if omega > 0 else 1.0
+    w = abs(omega)
+    two_pi = 2 * math.pi
+    out = []
+    for (px, py), (x0, y0), (x1, y1) in zip(p.tolist(), lo.tolist(), hi.tolist(), strict=True):
+        if not (px >= x0 - 1e-12 and px <= x1 + 1e-12 and py >= y0 - 1e-12
+                and py <= y1 + 1e-12):
+            out.append(0.0)
+            continue
+        qx, qy = px - cx, py - cy
+        r = math.hypot(qx, qy)
+        psi = math.inf
+        if r > 1e-12:
+            phi = math.atan2(qy, qx)
+            roots = []
+            for wall in (x0, x1):
+                u = (wall - cx) / r
+                if abs(u) <= 1.0:
+                    a = math.acos(u)
+                    roots += (a, -a)
+            for wall in (y0, y1):
+                u = (wall - cy) / r
+                if abs(u) <= 1.0:
+                    a = math.asin(u)
+                    roots += (a, math.pi - a)
+            for root in roots:
+                th = (sigma * (root - phi)) % two_pi
+                psi = min(psi, two_pi if th < 1e-12 else th)
+        # The probe 1e-7 m along the circle: a point on a wall moving outwards leaves at once.
+        ang = -omega * (1e-7 / (w * max(r, 1e-6)))
+        ca, sa = math.cos(ang), math.sin(ang)
+        fx, fy = cx + ca * qx - sa * qy, cy + sa * qx + ca * qy
+        if not (fx >= x0 - 1e-15 and fx <= x1 + 1e-15 and fy >= y0 - 1e-15
+                and fy <= y1 + 1e-15):
+            psi = 0.0
+        out.append(min(psi / w, TIME_CAP))
     return np.array(out, dtype=float)
 
 

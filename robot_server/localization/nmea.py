@@ -13,7 +13,7 @@ altitude.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import reduce
+from functools import lru_cache, reduce
 from operator import xor
 
 import pynmea2
@@ -105,6 +105,18 @@ def parse_gga(
     not in ``talkers``, a sentence type other than GGA, quality 0 (no fix) or unknown, empty or
     malformed position/quality/HDOP fields, latitude/longitude out of range. Never raises.
     """
+    if isinstance(sentence, str):
+        # The robot loop and the localizer each read every fix of a tick: parse it once.
+        return _parse_gga_text(sentence, talkers)
+    return _parse_gga(sentence, talkers)
+
+
+@lru_cache(maxsize=16)
+def _parse_gga_text(sentence: str, talkers: frozenset[str]) -> GgaFix | GgaRejection:
+    return _parse_gga(sentence, talkers)
+
+
+def _parse_gga(sentence: object, talkers: frozenset[str]) -> GgaFix | GgaRejection:
     if isinstance(sentence, bytes):
         try:
             sentence = sentence.decode("ascii")

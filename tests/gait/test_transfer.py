@@ -86,3 +86,21 @@ def test_residual_yaw_rate_of_a_tracker_is_a_straight_walk(robot: SILO6) -> None
         # 0.18 m to the rear wall at 0.05 m/s = 3.6 s; the arc changes it by < 0.1 s here.
         assert straight == pytest.approx(np.full(6, 3.6), abs=1e-4)
         assert t == pytest.approx(straight, abs=0.1), w
+
+
+@pytest.mark.parametrize("omega", [0.1, -0.2, 1e-4, -0.03])
+def test_the_few_feet_shortcut_is_the_array_formula(robot: SILO6, omega: float) -> None:
+    # The gait asks for ≤ 16 feet with their own boxes in plain floats (turning or not);
+    # a (1, K, 2) stack takes the vectorised formula: same times, points on walls included.
+    lo, hi, _, _ = work_volume_bounds(robot)
+    rng = np.random.default_rng(7)
+    for v in [(0.0, 0.0), (0.05, 0.0), (0.03, -0.02), (0.0, 0.05)]:
+        v = np.array(v)
+        for _ in range(20):
+            p = rng.uniform(lo - 0.02, hi + 0.02)
+            on_wall = rng.random(6) < 0.3
+            p[on_wall, 0] = np.where(rng.random(on_wall.sum()) < 0.5, lo[on_wall, 0],
+                                     hi[on_wall, 0])
+            rows = time_to_wall(p, lo, hi, v, omega)
+            stacked = time_to_wall(p[None], lo[None], hi[None], v, omega)[0]
+            np.testing.assert_allclose(rows, stacked, rtol=1e-9, atol=1e-9)
