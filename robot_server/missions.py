@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import uuid
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -146,7 +147,11 @@ class TrackedMission(Mission):
     coverage: CoverageParams | None = None
     detours: int = 0
     replans: int = 0
-    _recoveries: list[tuple[float, float]] = field(default_factory=list, repr=False)
+    _recoveries: list[tuple[float, float, float]] = field(default_factory=list, repr=False)
+    """(x, y, heading [rad] of the way it was stuck on) of each recovery asked for."""
+    _trail: deque[tuple[float, float]] = field(
+        default_factory=lambda: deque(maxlen=TrackedMission.TRAIL_POINTS), repr=False)
+    """The estimated positions walked, every ``TRAIL_STEP_M`` (the way back, ``_retreat``)."""
     _given_up: list[shapely.Geometry] = field(default_factory=list, repr=False)
     """Ground given up by ``recover`` (discs ahead of where the robot was stuck)."""
 
@@ -156,6 +161,8 @@ class TrackedMission(Mission):
         out = self.tracker.step(x, y, yaw, dt, budget_exceeded=budget_exceeded)
         self.last = out
         self.position = (float(x), float(y))
+        if not self._trail or math.dist(self._trail[-1], self.position) >= self.TRAIL_STEP_M:
+            self._trail.append(self.position)
         self.segment = int(out.segment)
         self.done = bool(out.done)
         remaining = None
@@ -241,11 +248,16 @@ class TrackedMission(Mission):
         assert self.path is not None and self.tracker is not None
         segs = self.path.segments
         i = min(self.segment, len(segs) - 1)
-        tries = sum(1 for p in self._recoveries if math.hypot(p[0] - x, p[1] - y) < self.HERE_M)
-        self._recoveries.append((x, y))
+        seg = segs[i]
+        here = [p for p in self._recoveries if math.hypot(p[0] - x, p[1] - y) < self.HERE_M]
+        tries = len(here)
+        # The way it was stuck on is the segment of its first stop here: after a re-plan the
+        # current segment is the new plan's first leg, whose heading is not where it could
+        # not go (the ground given up must lie ahead on the first way, not wander).
+        heading = here[0][2] if here else seg.heading
+        self._recoveries.append((x, y, heading))
         if tries >= self.MAX_RECOVERIES_HERE:
             return None
-        seg = segs[i]
         if tries < self.MAX_TRIES_HERE and seg.kind is not SegmentKind.TRANSIT:
             text = self._detour(i, x, y, zones, robot)
             if text:
@@ -253,7 +265,49 @@ class TrackedMission(Mission):
         if self.area is None:
             return None
         ahead = max(0, tries - self.MAX_TRIES_HERE - self.MAX_REPLANS_HERE + 1)
-        return self._replan(x, y, zones, swept, give_up=ahead, heading=seg.heading)
+        text = self._replan(x, y, zones, swept, give_up=ahead, heading=heading)
+        return text if text is not None else self._retreat(x, y, zones, swept, heading)
+
+    RETREAT_M = (0.5, 1.0, 1.5, 2.5)
+    """[m] how far back along its own walked (swept) path a robot the planner sees hemmed
+    in — no plan from where it stands reaches the rest of the field — tries to re-plan from."""
+
+    TRAIL_STEP_M = 0.1
+    TRAIL_POINTS = 60
+    """The trail of walked positions kept: one every ``TRAIL_STEP_M`` [m], the last 6 m."""
+
+    def _walked_back(self, x: float, y: float, dist: float) -> list[tuple[float, float]]:
+        """Points [m] of the robot's own trail (the ground its body walked, swept before it
+        got there) back from (x, y) over ``dist`` [m], simplified to its corners; [] when
+        the trail is shorter."""
+        pts, here, left = [], (x, y), dist
+        for a in reversed(self._trail):
+            d = math.dist(here, a)
+            if d < 1e-6:
+                continue
+            if d >= left:
+                f = left / d
+                pts.append((here[0] + f * (a[0] - here[0]), here[1] + f * (a[1] - here[1])))
+                return list(shapely.LineString([(x, y), *pts]).simplify(0.02).coords)[1:]
+            pts.append(a)
+            here, left = a, left - d
+        return []
+
+    def _retreat(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], swept: SweptFn,
+                 heading: float) -> str | None:
+        """Walk back along the walked path (``RETREAT_M``) and re-plan the rest from there:
+        a robot between zones that the planner's body clearance closes off (the gait
+        walked in, the planner sees no way out) backs out over its own swept track, legs
+        walked backwards without turning (``SegmentKind.DETOUR``)."""
+        for dist in self.RETREAT_M:
+            back = self._walked_back(x, y, dist)
+            if not back or math.dist(back[-1], (x, y)) < 0.25:
+                continue
+            bx, by = back[-1]
+            text = self._replan(bx, by, zones, swept, heading=heading, via=[(x, y), *back])
+            if text is not None:
+                return f"backed out {dist:.1f} m along its track, then {text}"
+        return None
 
     def held(self) -> None:
         if self.tracker is not None and self.tracker.recovering:
@@ -298,10 +352,12 @@ class TrackedMission(Mission):
                 f"{det.u1 + det.ramp - det.u0:.1f} m")
 
     def _replan(self, x: float, y: float, zones: Sequence[m.ForbiddenZone],
-                swept: SweptFn, give_up: int = 0, heading: float = 0.0) -> str | None:
+                swept: SweptFn, give_up: int = 0, heading: float = 0.0,
+                via: Sequence[tuple[float, float]] = ()) -> str | None:
         """Re-plan the rest of the field from (x, y) [m] around the zones near it; with
         ``give_up`` k ≥ 1 also around the disc of radius k · ``BLOCKED_RADIUS_M`` centred
-        ``BLOCKED_AHEAD_M`` ahead along ``heading`` [rad] (``recover``)."""
+        ``BLOCKED_AHEAD_M`` ahead along ``heading`` [rad] (``recover``); ``via`` the
+        robot's way there first (points from where it stands, walked backwards)."""
         assert self.path is not None and self.area is not None
         near = [z for z in zones if math.hypot(z.x - x, z.y - y) < 1.5]
         # A zone under the body (the robot straddles it: its feet keep out by themselves)
@@ -311,6 +367,10 @@ class TrackedMission(Mission):
         done = swept_polygon(shapely.Polygon(self.area), swept)
         params = self.coverage or CoverageParams(swath_m=self.path.swath_m or 0.75)
         path = None
+        # The plan the robot is stuck on, from where it stands (a re-plan starts there).
+        rest = list(self.path.segments[self.segment:])
+        if rest:
+            rest[0] = Segment((x, y), rest[0].end, rest[0].kind)
         for k in range(give_up, give_up + 3):  # a failed or unchanged plan gives up more
             extra, given_up, disc = [*blocked, *self._given_up], "", None
             if k:
@@ -328,8 +388,7 @@ class TrackedMission(Mission):
             except ValueError:
                 continue
             path = self._back_off(path, heading)
-            if [(q.start, q.end) for q in path.segments] != [
-                    (q.start, q.end) for q in self.path.segments[self.segment:]]:
+            if not self._same_plan(path.segments, rest):
                 if disc is not None:
                     self._given_up.append(disc)  # given up for good: later plans keep out
                 break
@@ -337,6 +396,11 @@ class TrackedMission(Mission):
         if path is None:
             return None
         self.replans += 1
+        if via:
+            legs = tuple(Segment(a, b, SegmentKind.DETOUR)
+                         for a, b in zip(via, via[1:], strict=False) if math.dist(a, b) > 1e-3)
+            path = CoveragePath(legs + tuple(path.segments), swath_m=path.swath_m,
+                                angle=path.angle)
         if not len(path.segments):
             self.done = True
             return "nothing left to reach: the rest of the field is left as remnants"
@@ -344,6 +408,17 @@ class TrackedMission(Mission):
         return (f"re-planned the rest of the field around zone(s) "
                 f"{', '.join(z.id for z in near) or '-'}{given_up}: {len(path)} segments, "
                 f"{path.length:.1f} m")
+
+    SAME_PLAN_M = 0.05
+    """[m] two plans whose segment ends all lie this close are the same plan: a re-plan
+    from a spot a few centimetres on (the gait crept before it stopped again) must not
+    count as a new way on."""
+
+    @classmethod
+    def _same_plan(cls, a: Sequence[Segment], b: Sequence[Segment]) -> bool:
+        return len(a) == len(b) and all(
+            math.dist(q.start, r.start) <= cls.SAME_PLAN_M
+            and math.dist(q.end, r.end) <= cls.SAME_PLAN_M for q, r in zip(a, b, strict=True))
 
     @staticmethod
     def _back_off(path: CoveragePath, heading: float) -> CoveragePath:

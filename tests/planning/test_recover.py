@@ -6,6 +6,7 @@ has nothing left, so the robot waits for its operator instead of re-planning for
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import shapely
 
 from protocol import messages as m
@@ -82,3 +83,57 @@ def test_the_given_up_disc_lies_ahead_of_the_body() -> None:
     assert abs(ahead - TrackedMission.BLOCKED_AHEAD_M) < 0.01  # the text rounds to cm
     disc = shapely.Point(cx, cy).buffer(TrackedMission.BLOCKED_RADIUS_M)
     assert not disc.contains(shapely.Point(x, y))  # the robot is not inside what it gave up
+
+
+def test_a_robot_creeping_between_stops_gets_a_new_plan_each_time() -> None:
+    # The 10 m × 10 m survey benchmark: the gait crept a few centimetres between stops, and
+    # each re-plan from the new spot was the plan it was stuck on (13 segments, 44.9 m, five
+    # times) — new by its exact coordinates only. Plans within SAME_PLAN_M are one plan.
+    mis = mission()
+    lane = next(i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep")
+    mis.tracker.segment = mis.segment = lane
+    s = mis.path.segments[lane]
+    x, y = s.start[0] + 0.4 * (s.end[0] - s.start[0]), s.start[1] + 0.4 * (s.end[1] - s.start[1])
+    zones = [m.ForbiddenZone(x=x + 0.6, y=y - 0.45, radius=0.09, safety_radius=0.125,
+                             source="alarm", id="z1", alarm_id="r-1")]
+    step = 0.02 * np.array([np.cos(s.heading), np.sin(s.heading)])
+    plans, texts = [mis.path.segments[lane:]], []
+    for k in range(1, 5):
+        px, py = np.array([x, y]) + k * step
+        text = mis.recover(float(px), float(py), zones, ROBOT, swept_below(y))
+        texts.append(text)
+        if text is None or mis.done:
+            break
+        plans.append(mis.path.segments[mis.segment:])
+    assert len(plans) >= 3, texts
+    for a, b in zip(plans, plans[1:], strict=False):
+        assert not TrackedMission._same_plan(a, b), texts
+
+
+def test_a_hemmed_in_robot_backs_out_along_its_own_trail_then_replans() -> None:
+    # Between zones the planner's body clearance closes (the gait walked in, no plan from
+    # where it stands reaches the rest: the 30 m² survey, seed 4), the robot walks back
+    # over the ground its body came along — swept before it got there — without turning,
+    # and the rest of the field is planned from there.
+    mis = mission()
+    lane = next(i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep")
+    mis.tracker.segment = mis.segment = lane
+    s = mis.path.segments[lane]
+    h = np.array([np.cos(s.heading), np.sin(s.heading)])
+    walked = [np.asarray(s.start) + u * h for u in np.arange(0.0, 2.01, 0.05)]
+    for p in walked:
+        mis.step(float(p[0]), float(p[1]), s.heading, 0.1)
+    x, y = (float(v) for v in walked[-1])
+    text = mis._retreat(x, y, [], swept_below(y), s.heading)
+    assert text is not None and text.startswith("backed out 0.5 m along its track"), text
+    back = [q for q in mis.path.segments if q.kind.value == "detour"]
+    first = mis.path.segments[0]
+    assert first.kind.value == "detour" and np.allclose(first.start, (x, y))
+    end = np.asarray(back[-1].end)
+    # Back along the lane it walked, 0.5 m, on its line.
+    assert np.dot(end - (x, y), h) == pytest.approx(-0.5, abs=0.02)
+    off = end - np.asarray(s.start)
+    assert abs(h[0] * off[1] - h[1] * off[0]) < 0.01
+    assert mis.path.segments[len(back)].kind.value != "detour"
+    # No trail (nothing walked yet): nothing to back out along.
+    assert mission()._retreat(x, y, [], swept_below(y), s.heading) is None
