@@ -175,6 +175,7 @@ class DetectorHead:
         self.detector = detector
         self._cmd: tuple[np.ndarray, np.ndarray] | None = None
         self._out: DetectorSamples | None = None
+        self._truth: np.ndarray | None = None
 
     def command(self, t: np.ndarray, head_body: np.ndarray) -> None:
         """The head path: sample times ``t`` (K,) [s], centres ``head_body`` (K, 3) [m]."""
@@ -194,10 +195,96 @@ class DetectorHead:
         if not len(t):  # the arm idles this period
             self._out = DetectorSamples(t, hb, np.zeros(0), np.zeros(0))
             return
-        sig, h = self.detector.sense(pose.to_world(hb)[:, :2])
+        world = pose.to_world(hb)[:, :2]
+        sig, h = self.detector.sense(world)
         self._out = DetectorSamples(t, hb, sig, h)
+        self._truth = world
+
+    def take_truth(self) -> np.ndarray | None:
+        """The true world head positions (K, 2) [m] of the last readings, once (the
+        backend's ``extras["head_truth_xy"]``: what the runner checks touchdowns against)."""
+        out, self._truth = self._truth, None
+        return out
 
     def take(self) -> DetectorSamples | None:
         """The readings of the last sensed period (None if none since the last call)."""
         out, self._out = self._out, None
         return out
+
+
+class SweptTruth:
+    """The ground the detector head truly swept (the simulator's truth, against which the
+    runner checks every true touchdown): 0.01 m cells lying wholly within ``radius_m`` (the
+    sweep's rated footprint radius) of a true head sample. Sparse (tiles of 128 × 128 cells,
+    made where the head goes), so a field of any size or an open-loop walk costs only what
+    is swept."""
+
+    TILE = 128
+
+    def __init__(self, radius_m: float, resolution_m: float = 0.01) -> None:
+        if not (radius_m > resolution_m > 0):
+            raise ValueError(f"SweptTruth: need radius_m > resolution_m > 0, got {radius_m}, "
+                             f"{resolution_m}")
+        self.radius_m, self.res = float(radius_m), float(resolution_m)
+        n = int(np.ceil(radius_m / resolution_m)) + 1
+        d = np.arange(-n, n + 1)
+        di, dj = np.meshgrid(d, d, indexing="ij")
+        self._di, self._dj = di.ravel(), dj.ravel()
+        # A cell is wholly within r of a sample iff its centre is within r − half a diagonal.
+        self._reach2 = (radius_m - resolution_m * np.sqrt(0.5)) ** 2
+        self._tiles: dict[tuple[int, int], np.ndarray] = {}
+
+    def mark(self, head_xy: np.ndarray) -> None:
+        """Add the ground around true head samples ``head_xy`` (K, 2) [m, world]."""
+        xy = np.asarray(head_xy, dtype=float).reshape(-1, 2)
+        if not len(xy):
+            return
+        base = np.floor(xy / self.res).astype(np.int64)
+        gi = base[:, :1] + self._di[None, :]
+        gj = base[:, 1:] + self._dj[None, :]
+        ok = (((gi + 0.5) * self.res - xy[:, :1]) ** 2
+              + ((gj + 0.5) * self.res - xy[:, 1:]) ** 2) <= self._reach2
+        self._set(gi[ok], gj[ok])
+
+    def _set(self, gi: np.ndarray, gj: np.ndarray) -> None:
+        if not len(gi):
+            return
+        t = self.TILE
+        ti, tj = gi // t, gj // t
+        if ti.min() == ti.max() and tj.min() == tj.max():  # one tile: most ticks
+            keys = [(int(ti[0]), int(tj[0]))]
+        else:
+            keys = [(int(a), int(b)) for a, b in np.unique(np.column_stack([ti, tj]), axis=0)]
+        for a, b in keys:
+            sel = (ti == a) & (tj == b) if len(keys) > 1 else slice(None)
+            tile = self._tiles.get((a, b))
+            if tile is None:
+                tile = self._tiles[(a, b)] = np.zeros((t, t), bool)
+            tile[gi[sel] - a * t, gj[sel] - b * t] = True
+
+    def mark_cleared(self, polygon: np.ndarray) -> None:
+        """Add ground cleared by hand, the polygon (M, 2) [m, world] (where the operator put
+        the robot down): the cells wholly inside it."""
+        import shapely
+
+        poly = shapely.polygons(np.asarray(polygon, dtype=float))
+        core = poly.buffer(-self.res * np.sqrt(0.5))
+        if core.is_empty:
+            return
+        x0, y0, x1, y1 = poly.bounds
+        i = np.arange(int(np.floor(x0 / self.res)), int(np.ceil(x1 / self.res)))
+        j = np.arange(int(np.floor(y0 / self.res)), int(np.ceil(y1 / self.res)))
+        gi, gj = (a.ravel() for a in np.meshgrid(i, j, indexing="ij"))
+        inside = shapely.contains_xy(core, (gi + 0.5) * self.res, (gj + 0.5) * self.res)
+        self._set(gi[inside], gj[inside])
+
+    def swept(self, xy: np.ndarray) -> np.ndarray:
+        """(...,) bool: ``xy`` (..., 2) [m, world] lies in a truly swept cell."""
+        p = np.asarray(xy, dtype=float)
+        g = np.floor(p.reshape(-1, 2) / self.res).astype(np.int64)
+        t = self.TILE
+        out = np.zeros(len(g), bool)
+        for k, (i, j) in enumerate(g.tolist()):
+            tile = self._tiles.get((i // t, j // t))
+            out[k] = tile is not None and bool(tile[i % t, j % t])
+        return out.reshape(p.shape[:-1])

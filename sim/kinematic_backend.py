@@ -22,7 +22,8 @@ sensor suite is given — its compass, inclinometer, DGPS NMEA and quantized enc
 since the previous read), with sensors ``dgps_truth`` (``SensorReadings.dgps_truth``) and, with
 a ``detector`` (``sim.detector.DetectorSim``), ``detector``: the ``robot_server.port.
 DetectorSamples`` along the head path sent with ``command_arm`` before the last ``step``
-(the head follows the commanded path exactly from the body's true pose at the step's start).
+(the head follows the commanded path exactly from the body's true pose at the step's start)
+and ``head_truth_xy`` (K, 2) [m]: where those head samples truly were in the world.
 """
 
 from __future__ import annotations
@@ -154,6 +155,9 @@ class KinematicBackend:
         samples = None if self._head is None else self._head.take()
         if samples is not None:
             extras["detector"] = samples
+        truth_xy = None if self._head is None else self._head.take_truth()
+        if truth_xy is not None:
+            extras["head_truth_xy"] = truth_xy
         self._touchdowns.clear()
         self._slides.clear()
         return SensorFrame(

@@ -38,7 +38,8 @@ whole-robot centre of mass, ``foot_slips`` (tuple of (t, leg, dx, dy)), and with
 suite ``dgps_truth`` (as the kinematic backend); with a ``detector`` (``sim.detector.DetectorSim``)
 ``detector``: the ``robot_server.port.DetectorSamples`` along the head path sent with
 ``command_arm`` before the last ``step`` (the scanning arm is not in the MJCF: the head
-follows the commanded path exactly from the body's true pose at the start of the step).
+follows the commanded path exactly from the body's true pose at the start of the step) and
+``head_truth_xy`` (K, 2) [m]: where those head samples truly were in the world.
 """
 
 from __future__ import annotations
@@ -450,6 +451,9 @@ class MujocoBackend:
         samples = None if self._head is None else self._head.take()
         if samples is not None:
             extras["detector"] = samples
+        truth_xy = None if self._head is None else self._head.take_truth()
+        if truth_xy is not None:
+            extras["head_truth_xy"] = truth_xy
         self._touchdowns.clear()
         self._slides.clear()
         self._slips.clear()

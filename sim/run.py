@@ -46,7 +46,10 @@ from robot_server.gait.types import StopReason
 from robot_server.loop import RobotLoop, TickRecord
 from robot_server.missions import load_mission
 from robot_server.outbox import AlarmOutbox
+from robot_server.port import BodyPose
+from robot_server.scanning import START_MARGIN_M, start_footprint
 from robot_server.tracking import TrackingParams
+from sim.detector import SweptTruth
 from sim.hardware import SimulatedHardware, simulate
 from sim.localization_report import LocalizationLog
 from sim.scenario import Scenario
@@ -156,6 +159,9 @@ class Recorder:
     unreachable_ticks: int = 0
     alarms: list[m.Alarm] = field(default_factory=list)
     unswept_touchdowns: list[tuple[float, int, float, float]] = field(default_factory=list)
+    swept_truth: SweptTruth | None = None
+    """With detection, the ground truly swept (``sim.detector.SweptTruth``): the rated
+    footprint around the true head track, and the start footprint cleared by hand."""
     gate_stop_ticks: int = 0
     gate_slow_ticks: int = 0
     segment: int = 0
@@ -171,6 +177,12 @@ class Recorder:
     @classmethod
     def for_mission(cls, loop: RobotLoop, sc: Scenario) -> Recorder:
         rec = cls()
+        if loop.detection is not None:
+            rec.swept_truth = SweptTruth(loop.detection.unit.arm_sweep.params.footprint_radius_m)
+            # The operator put the robot down on ground cleared by hand: the start footprint
+            # and its margin (what the robot counts as swept, ``ScanningUnit.mark_start``).
+            start = BodyPose(sc.start.x, sc.start.y, yaw=math.radians(sc.start.yaw_deg))
+            rec.swept_truth.mark_cleared(start_footprint(start, loop.robot, START_MARGIN_M))
         rec.mission = loop.mission
         rec._follow_path()
         if (not rec.segments and sc.mission.type == "open_loop"
@@ -248,13 +260,19 @@ class Recorder:
         tds = frame.extras.get("touchdowns", ())
         for leg, x, y, z in tds:
             self.footholds.append((frame.t, leg + 1, x, y, z))
-        if terrain is not None and terrain.require_swept and tds:
-            # The rule of issue 8: a foot lands only where the sweep has already been (the
-            # map as it stood when the foot came down; true touchdown points).
+        if terrain is None or not terrain.require_swept:
+            return
+        # The rule of issue 8: a foot lands only where the sweep has already been — in the
+        # world: the true touchdown against the ground the head truly swept (the robot's
+        # own map is drawn through its pose estimate, a centimetre off either way).
+        if tds:
             xy = np.array([[x, y] for _, x, y, _ in tds])
-            for (leg, x, y, _), ok in zip(tds, terrain.swept(xy), strict=True):
+            for (leg, x, y, _), ok in zip(tds, self.swept_truth.swept(xy), strict=True):
                 if not ok:
                     self.unswept_touchdowns.append((frame.t, leg + 1, x, y))
+        head = frame.extras.get("head_truth_xy")
+        if head is not None:
+            self.swept_truth.mark(head)
 
     def write(self, out: Path) -> None:
         """The contract's CSV files."""
@@ -484,7 +502,10 @@ def detection_summary(world: World, alarms: list[m.Alarm], feet: np.ndarray,
     - ``alarms``, ``alarms_within_5cm_fraction`` (of any object, mine or clutter; None with no
       alarm), ``false_alarms`` (no mine within 0.05 m: clutter and spurious), ``spurious_alarms``
       (no object at all within 0.05 m), ``alarm_sigma_max_m``.
-    - ``touchdowns_outside_swept``: touchdowns on ground not swept when the foot came down;
+    - ``touchdowns_outside_swept``: true touchdowns on ground the head had not truly swept
+      when the foot came down (``sim.detector.SweptTruth``: the rated footprint around the
+      true head track, plus the start footprint cleared by hand; listed in
+      ``unswept_touchdowns.csv``);
       ``mine_touchdowns``: touchdowns within a mine's radius; ``min_foot_mine_distance_m``:
       smallest distance from a touchdown to a mine's edge (centre distance − radius) [m].
     """
