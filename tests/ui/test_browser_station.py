@@ -340,19 +340,37 @@ def test_eta_is_within_15_percent_of_the_real_mission_time(system, open_page,
         eta_page = parse_duration(re.search(r"ETA (\d+:\d\d(?::\d\d)?)",
                                             shown.inner_text()).group(1))
         assert eta_page <= eta0 + 1.0  # the page shows the robot's ETA (counting down)
-        done = wait_for(lambda: (s := system.state(rid)) is not None and s.safety.state not in
-                        ("mission",) and s, 200, "the mission to end or stop")
-        if done.safety.reason != "mission_done":
-            # The page shows the stop and greys the ETA; the mission did not finish.
-            page.get_by_text("ETA paused").wait_for()
-            pytest.fail(f"the robot stopped before the end: {done.safety.state} "
-                        f"({done.safety.reason}: {done.safety.detail}) at "
-                        f"{100 * done.mission.progress:.0f} %, robot t {done.t - t0:.0f} s "
-                        f"after the start (ETA at start {eta0:.0f} s)")
+        # The robot may stop on the way and go on by itself (an RTK-float episode of the
+        # DGPS model takes the protection level over the alert limit: "stops safely on
+        # doubt"); that time is part of the mission's. The page greys the ETA meanwhile.
+        stops: list[str] = []
+
+        def ended():
+            s = system.state(rid)
+            if s is None:
+                return None
+            if s.safety.state == "mission" or s.safety.reason == "mission_done":
+                return s if s.safety.reason == "mission_done" else None
+            why = f"{s.safety.reason} at {100 * s.mission.progress:.0f} %"
+            if not stops or stops[-1] != why:
+                stops.append(why)
+            stuck = s.safety.state in ("stuck", "estopped", "idle", "paused") or (
+                s.safety.state == "stopped" and s.safety.reason not in (
+                    "localization_integrity", "localization_budget_exceeded", "no_valid_foothold",
+                    "sweep_blocked", "stability_margin_at_floor"))
+            if stuck:
+                page.get_by_text("ETA paused").wait_for()
+                pytest.fail(f"the robot stopped before the end: {s.safety.state} "
+                            f"({s.safety.reason}: {s.safety.detail}) at "
+                            f"{100 * s.mission.progress:.0f} %, robot t {s.t - t0:.0f} s "
+                            f"after the start (ETA at start {eta0:.0f} s)")
+            return None
+
+        done = wait_for(ended, 400, "the mission to end", poll=0.2)
         actual = done.t - t0
         print(f"\nETA at start {format_duration(eta0)} ({eta0:.0f} s), real mission "
               f"{format_duration(actual)} ({actual:.0f} s): error "
-              f"{100 * (eta0 - actual) / actual:+.1f} %")
+              f"{100 * (eta0 - actual) / actual:+.1f} %; stops on the way: {stops or 'none'}")
         assert abs(eta0 - actual) <= 0.15 * actual, (
             f"robot ETA {eta0:.0f} s vs real {actual:.0f} s (robot side: MissionProgress.eta_s)")
     finally:
