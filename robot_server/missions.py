@@ -29,14 +29,14 @@ import numpy as np
 import shapely
 
 from protocol import messages as m
-from robot_server.detour import plan_detour, to_world
+from robot_server.detour import Detour, plan_detour, to_world
 from robot_server.gait.types import GaitCommand, GaitMode
 from robot_server.model import SILO6
 from robot_server.planning.coverage import CoverageParams, plan_coverage, replan_coverage
 from robot_server.planning.path import CoveragePath, Segment, SegmentKind
 from robot_server.planning.survey import mission_time_s
 from robot_server.remnants import remnants, swept_polygon
-from robot_server.scanning import SweepParams
+from robot_server.scanning import SweepParams, footprint_extent
 from robot_server.tracking import PathTracker, TrackingOutput, TrackingParams
 
 SweptFn = Callable[[np.ndarray], np.ndarray]
@@ -259,7 +259,7 @@ class TrackedMission(Mission):
         if tries >= self.MAX_RECOVERIES_HERE:
             return None
         if tries < self.MAX_TRIES_HERE and seg.kind is not SegmentKind.TRANSIT:
-            text = self._detour(i, x, y, zones, robot)
+            text = self._detour(i, x, y, zones, robot, swept)
             if text:
                 return text
         if self.area is None:
@@ -313,13 +313,22 @@ class TrackedMission(Mission):
         if self.tracker is not None and self.tracker.recovering:
             self.tracker.give_up_recovery()
 
+    DETOUR_BAND_M = 0.03
+    """[m] beyond the feet's lateral reach, the ground a detour's outer feet need swept."""
+
     def _detour(self, i: int, x: float, y: float, zones: Sequence[m.ForbiddenZone],
-                robot: SILO6) -> str | None:
+                robot: SILO6, swept: SweptFn) -> str | None:
         assert self.path is not None
         seg = self.path.segments[i]
         t = np.subtract(seg.end, seg.start) / max(seg.length, 1e-12)
         u_now = along_segment(seg, (x, y))
-        det = plan_detour(zones, seg.start, seg.end, u_now, robot)
+        # Only towards ground already swept (the neighbouring lane's strip): the arm sweeps
+        # ahead of the body, not beside it, so feet shifted towards unswept ground find
+        # nothing to land on and the robot sticks halfway up the ramp (the 36 m² L survey,
+        # seed 4: stuck for good on the ramp of a +0.40 m detour).
+        det = next((d for side in (1, -1) if (d := plan_detour(
+            zones, seg.start, seg.end, u_now, robot, sides=(side,))) is not None
+            and self._swept_beside(d, seg, robot, swept)), None)
         if det is None:
             return None
         a, b, c, d = to_world(det, seg.start, seg.end)
@@ -350,6 +359,17 @@ class TrackedMission(Mission):
         self.detours += 1
         return (f"detour {det.d:+.2f} m beside zone(s) {', '.join(det.zones)} over "
                 f"{det.u1 + det.ramp - det.u0:.1f} m")
+
+    def _swept_beside(self, det: Detour, seg: Segment, robot: SILO6, swept: SweptFn) -> bool:
+        """Whether the ground under the detour's outer feet (their lateral reach plus
+        ``DETOUR_BAND_M``, along the whole profile) is swept now."""
+        u = np.arange(det.u0, det.u1 + det.ramp + 0.05, 0.05)
+        side = math.copysign(1.0, det.d)
+        v = det.offset(u) + side * (footprint_extent(robot)[2] + self.DETOUR_BAND_M)
+        t = np.subtract(seg.end, seg.start) / max(seg.length, 1e-12)
+        n = np.array([-t[1], t[0]])
+        pts = np.asarray(seg.start) + u[:, None] * t + v[:, None] * n
+        return bool(np.all(swept(pts)))
 
     def _replan(self, x: float, y: float, zones: Sequence[m.ForbiddenZone],
                 swept: SweptFn, give_up: int = 0, heading: float = 0.0,

@@ -7,6 +7,7 @@ from scipy.stats import binomtest
 from sim.detector import (
     DetectorParams,
     DetectorSim,
+    SweptTruth,
     detectable,
     detection_probability,
     signal_strength,
@@ -102,3 +103,17 @@ def test_params_validate_names_the_parameter() -> None:
         DetectorParams(coil_radius_m=0.0).validate()
     with pytest.raises(ValueError, match="head_height_band_m"):
         DetectorParams(head_height_band_m=(0.06, 0.08)).validate()
+
+
+def test_swept_truth_is_the_rated_footprint_around_the_true_head_track() -> None:
+    st = SweptTruth(0.075)
+    # A pass across a tile corner (negative coordinates too), samples 1 cm apart.
+    xs = np.arange(-0.6, 0.6, 0.01)
+    st.mark(np.column_stack([xs, np.full(len(xs), -1.28)]))
+    probe = np.array([[0.0, -1.28], [0.3, -1.28 + 0.06], [-0.3, -1.28 - 0.06],
+                      [0.0, -1.28 + 0.075], [0.0, -1.28 - 0.08], [0.7, -1.28], [0.0, 0.0]])
+    # Cells wholly inside 0.075 m of a sample (a cell's centre within 0.075 − 0.007 m).
+    assert st.swept(probe).tolist() == [True, True, True, False, False, False, False]
+    assert st.swept(probe.reshape(7, 1, 2)).shape == (7, 1)
+    with pytest.raises(ValueError, match="radius_m"):
+        SweptTruth(0.0)

@@ -7,10 +7,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+import shapely
 from survey_fields import survey_scenario
 
 from robot_server.planning.survey import mission_time
+from robot_server.scanning import SweepParams
+from sim.detector import DetectorParams, detectable
 from sim.run import run_scenario
 from sim.scenario import parse_scenario
 
@@ -44,11 +48,11 @@ def test_multi_lane_survey_runs_to_the_end_on_swept_ground(tmp_path: Path, name:
     assert abs(eta / s["sim_time_s"] - 1.0) < 0.15, (name, eta, s["sim_time_s"])
 
 
-@pytest.mark.long  # > 10 min of wall time each on this machine: scripts/long-tests.sh
+@pytest.mark.long  # 1–3 min each on this machine (a stuck run: up to 10): long-tests.sh
 @pytest.mark.timeout(3600)
 @pytest.mark.parametrize(("field", "seed"), [
-    ([[0, 0], [6, 0], [6, 5], [0, 5]], 1),
-    ([[0, 0], [8, 0], [8, 3], [4, 3], [4, 6], [0, 6]], 2),
+    *(([[0, 0], [6, 0], [6, 5], [0, 5]], s) for s in range(1, 7)),
+    *(([[0, 0], [8, 0], [8, 3], [4, 3], [4, 6], [0, 6]], s) for s in range(1, 6)),
 ])
 def test_mines_beside_lanes_at_lane_ends_and_in_turns_end_in_detours_or_remnants(
         tmp_path: Path, field: list, seed: int) -> None:
@@ -64,3 +68,15 @@ def test_mines_beside_lanes_at_lane_ends_and_in_turns_end_in_detours_or_remnants
     assert s["touchdowns_outside_swept"] == 0 and s["mine_touchdowns"] == 0
     assert s["remnant_fraction"] is not None and s["remnant_fraction"] <= 0.03, s["remnants"]
     assert s["swept_field_fraction"] >= 0.97 * (1.0 - s["remnant_fraction"])
+    # Every rated mine is alarmed within 0.05 m, but those in a remnant (left for the
+    # deminers to clear by hand, which is what a remnant says).
+    rem = shapely.union_all([shapely.Polygon(r["polygon"]) for r in s["remnants"]])
+    alarms = np.loadtxt(tmp_path / "run" / "alarms.csv", delimiter=",", skiprows=1,
+                        usecols=(2, 3), ndmin=2)
+    for mine in sc["mines"]:
+        if not detectable(mine["metal_g"], mine["depth_m"], SweepParams().footprint_radius_m,
+                          DetectorParams()) or rem.buffer(0.1).contains(
+                              shapely.Point(mine["x"], mine["y"])):
+            continue
+        d = np.hypot(alarms[:, 0] - mine["x"], alarms[:, 1] - mine["y"]).min(initial=np.inf)
+        assert d <= 0.05, (mine, d)

@@ -137,3 +137,37 @@ def test_a_hemmed_in_robot_backs_out_along_its_own_trail_then_replans() -> None:
     assert mis.path.segments[len(back)].kind.value != "detour"
     # No trail (nothing walked yet): nothing to back out along.
     assert mission()._retreat(x, y, [], swept_below(y), s.heading) is None
+
+
+def test_a_detour_shifts_the_feet_towards_swept_ground_only() -> None:
+    # A zone in the middle feet's band beside the lane, on the side already swept (the
+    # neighbouring lane): the body may crab aside onto swept ground, never away from the
+    # zone towards ground the arm has not swept — the arm sweeps ahead of the body, not
+    # beside it, and the feet would find nothing to land on (the 36 m² L survey, seed 4,
+    # stuck for good half-way up such a ramp).
+    for swept_side in (1, -1):
+        mis = mission()
+        lane = next(i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep")
+        mis.tracker.segment = mis.segment = lane
+        s = mis.path.segments[lane]
+        h = np.array([np.cos(s.heading), np.sin(s.heading)])
+        n = np.array([-h[1], h[0]])
+        p = np.asarray(s.start) + 1.0 * h
+
+        def swept(xy, p=p, n=n, side=swept_side):
+            return side * ((np.asarray(xy)[..., :2] - p) @ n) > -0.655
+
+        for zone_side, detour_ok in ((-swept_side, True), (swept_side, False)):
+            zone = p + 0.8 * h + zone_side * 0.5 * n
+            zones = [m.ForbiddenZone(x=float(zone[0]), y=float(zone[1]), radius=0.09,
+                                     safety_radius=0.125, source="alarm", id="z1",
+                                     alarm_id="a")]
+            mis = mission()
+            mis.tracker.segment = mis.segment = lane
+            text = mis.recover(float(p[0]), float(p[1]), zones, ROBOT, swept)
+            assert text is not None
+            if detour_ok:  # the zone on the unswept side: crab away from it, onto swept ground
+                assert text.startswith("detour"), text
+            if text.startswith("detour"):
+                offset = float(text.split("detour ")[1].split(" m")[0])
+                assert np.sign(offset) == swept_side, (swept_side, zone_side, text)
