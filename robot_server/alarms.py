@@ -872,9 +872,11 @@ class AlarmMerger:
         sigma = sigma_radius(cov)
         fix, hdop = c.fix[i]
         self._alarm_xy.append((float(pos[0]), float(pos[1])))
-        for entry in [k for k in self._kept if np.hypot(*(k[0] - pos)) < p.duplicate_radius_m]:
-            self._kept.remove(entry)  # located at last: its final zone replaces these
-            self._released += entry[1]
+        # Located at last: its final zone replaces the zones kept for it.
+        same = [np.hypot(*(k[0] - pos)) < p.duplicate_radius_m for k in self._kept]
+        self._released += [z for k, hit in zip(self._kept, same, strict=True) if hit
+                           for z in k[1]]
+        self._kept = [k for k, hit in zip(self._kept, same, strict=True) if not hit]
         self._deferred = [d for d in self._deferred
                           if np.hypot(*(d[2] - pos)) >= p.duplicate_radius_m]
         radius = self._zone_radius(sigma, False)

@@ -213,3 +213,33 @@ def test_an_object_swept_without_end_is_alarmed_once_and_gets_no_more_zones() ->
     assert all(z in withdrawn for _, z in late)
     assert merger.repeats >= 1
 
+
+
+def test_zones_kept_for_waiting_objects_go_when_each_is_located() -> None:
+    # Two objects first seen at a pass end (their peaks wait for a pass that reaches over
+    # them, their provisional zones are kept), then the second swept properly: its kept
+    # zones go, the first object's stay (it still waits).
+    obj = [(0.0, 0.0, 0.03, 5.0)]  # each object at x = 0 and 3 m: passes shifted
+    merger = AlarmMerger()
+    zones, withdrawn, alarms = [], [], []
+
+    def run(t, xy, s, edge=False):
+        for i in range(0, len(t), 5):
+            r = merger.feed(t[i:i + 5], xy[i:i + 5], s[i:i + 5], np.eye(2) * 1e-4, 4, 0.8,
+                            at_edge=np.full(len(t[i:i + 5]), edge))
+            zones.extend(r.zones)
+            withdrawn.extend(r.withdrawn)
+            alarms.extend(r.alarms)
+
+    t, xy, s = _passes(obj, np.arange(-0.3, 0.3, 0.12))
+    for k, x0 in enumerate((0.0, 3.0)):
+        run(t + 20.0 * k, xy + [x0, 0.0], s, edge=True)
+    run(np.array([50.0]), np.array([[10.0, 0.0]]), np.zeros(1))  # both clusters close
+    assert not alarms and len(merger._kept) == 2
+    kept_a = list(merger._kept[0][1])
+    assert kept_a and merger._kept[1][1]
+    run(t + 60.0, xy + [3.0, 0.0], s)
+    run(np.array([90.0]), np.array([[10.0, 0.0]]), np.zeros(1))
+    assert len(alarms) == 1 and np.hypot(alarms[0].x - 3.0, alarms[0].y) < 0.02
+    assert len(merger._kept) == 1 and merger._kept[0][1] == kept_a
+    assert not any(z in withdrawn for z in kept_a)
