@@ -410,5 +410,6 @@ class SafetyMachine:
     def _integrity_detail(self, pl: float | None, alarm: str | None) -> str:
         if alarm is not None:
             return f"integrity alarm: {alarm}"
-        return (f"protection level {pl:.3f} m above the alert limit "
-                f"{self.params.alert_limit_m:.3f} m")
+        # To the tenth of a millimetre: "0.063 above 0.063" said nothing.
+        return (f"protection level {pl:.4f} m above the alert limit "
+                f"{self.params.alert_limit_m:.4f} m")
