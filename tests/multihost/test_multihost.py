@@ -193,7 +193,9 @@ def _until(pred, timeout: float, what: str):
 
 
 @pytest.mark.parametrize(("proto", "router_kind"), [
-    ("tls", "hub"), ("tls", "zenohd"), pytest.param("tcp", "hub", marks=pytest.mark.slow)])
+    # Plain TCP through the hub runs the same logic as TLS (24 s): the long suite.
+    ("tls", "hub"), ("tls", "zenohd"),
+    pytest.param("tcp", "hub", marks=[pytest.mark.slow, pytest.mark.long])])
 def test_mission_through_the_router_survives_link_cuts(net, tmp_path, proto, router_kind):
     certs = tmp_path / "certs"
     sans = [f"IP:{net.router_ip(h)}" for h in HOSTS]

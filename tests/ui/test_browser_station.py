@@ -304,11 +304,11 @@ def test_two_tabs_have_their_own_forms_and_one_control_owner(system, open_page,
     page1.get_by_text("control: free").wait_for()
 
 
-@pytest.mark.long  # while it is xfail: 5-10 min of a known robot-side failure is not for CI
-@pytest.mark.xfail(strict=False, reason=(
-    "12-23: the demo mission stops at 86 % (481 s after the start) on localization integrity, "
-    "the protection level at the alert limit (an RTK-float episode?); the ETA at the start "
-    "(499 s) was -11 % of the duration extrapolated from there"))
+# 70 s on an idle machine, a whole demo mission at 20× real time: the long suite. Measured
+# 12-23 (twice): ETA at the start 499–502 s, real 580–588 s (−13.9 %, −14.7 %), with one
+# stop on the way it recovers from (localization integrity at 86 %: an RTK-float episode of
+# the demo world takes the protection level over the alert limit).
+@pytest.mark.long
 def test_eta_is_within_15_percent_of_the_real_mission_time(system, open_page,
                                                           tmp_path: Path) -> None:
     """The demo field's mission, planned and started in the page, on a robot simulating 20×
