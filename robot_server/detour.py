@@ -24,7 +24,10 @@ from robot_server.model import SILO6
 
 MAX_RAMP_ANGLE = math.radians(12.0)
 """Steepest ramp to the line [rad]: the sweep-lead gate lets the middle feet drift sideways
-by (x_line − x_foot)·tan α ≤ the sweep's half width − their lateral reach: ≈ 14° for SILO6."""
+by (x_line − x_foot)·tan α ≤ the sweep's half width − their lateral reach: ≈ 14° for SILO6.
+That bound holds for ground the neighbouring lane swept; a ramp towards ground nobody swept
+leaves the middle feet nothing to land on (the arm sweeps ahead of the body, not beside it),
+so ``TrackedMission`` takes a detour only towards swept ground (issue 13)."""
 OFFSETS_M = tuple(round(0.04 * k, 2) for k in range(1, 11))
 """Lateral offsets tried [m] (0.04 … 0.40; both sides each): at most 0.40 m, within the
 0.56 m the neighbouring lanes' sweeps overlap by (1.31 m swept, 0.75 m apart), so the

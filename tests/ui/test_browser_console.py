@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
 from operator_ui.bounds import station_bounds
 from protocol.geo import Datum
@@ -55,9 +56,15 @@ def error_under(page: object, label: str) -> str:
     it in the panel, within 60 px)."""
     box = page.get_by_label(label, exact=True).bounding_box()  # type: ignore[attr-defined]
     for el in page.locator(".dylema-input-error").all():  # type: ignore[attr-defined]
-        b = el.bounding_box()
+        # An error cleared between the listing and this read is gone, not awaited: the
+        # locator would wait the whole action timeout for an element that will not return.
+        try:
+            b = el.bounding_box(timeout=1000)
+            text = el.inner_text(timeout=1000) if b else ""
+        except PlaywrightTimeoutError:
+            continue
         if b and 0 <= b["y"] - (box["y"] + box["height"]) < 60:
-            return el.inner_text()
+            return text
     return ""
 
 
