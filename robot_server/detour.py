@@ -131,10 +131,18 @@ def plan_detour(zones: Sequence[ForbiddenZone], start: tuple[float, float],
     return None
 
 
-def to_world(det: Detour, start: tuple[float, float], end: tuple[float, float]
-             ) -> list[tuple[float, float]]:
-    """The detour's corner points [m, world] on the segment ``start`` → ``end``."""
+def segment_to_world(start: tuple[float, float], end: tuple[float, float], u: np.ndarray,
+                     v: np.ndarray) -> np.ndarray:
+    """Points (K, 2) [m, world] at along-positions ``u`` (K,) and left offsets ``v`` (K,)
+    [m] in the frame of the segment ``start`` → ``end``."""
     p0, p1 = np.asarray(start, float), np.asarray(end, float)
     t = (p1 - p0) / float(np.hypot(*(p1 - p0)))
     n = np.array([-t[1], t[0]])
-    return [tuple(map(float, p0 + u * t + v * n)) for u, v in det.waypoints()]
+    return p0 + np.asarray(u, float)[:, None] * t + np.asarray(v, float)[:, None] * n
+
+
+def to_world(det: Detour, start: tuple[float, float], end: tuple[float, float]
+             ) -> list[tuple[float, float]]:
+    """The detour's corner points [m, world] on the segment ``start`` → ``end``."""
+    u, v = np.array(det.waypoints()).T
+    return [tuple(map(float, q)) for q in segment_to_world(start, end, u, v)]

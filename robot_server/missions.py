@@ -29,7 +29,7 @@ import numpy as np
 import shapely
 
 from protocol import messages as m
-from robot_server.detour import Detour, plan_detour, to_world
+from robot_server.detour import Detour, plan_detour, segment_to_world, to_world
 from robot_server.gait.types import GaitCommand, GaitMode
 from robot_server.model import SILO6
 from robot_server.planning.coverage import CoverageParams, plan_coverage, replan_coverage
@@ -326,10 +326,11 @@ class TrackedMission(Mission):
         # ahead of the body, not beside it, so feet shifted towards unswept ground find
         # nothing to land on and the robot sticks halfway up the ramp (the 36 m² L survey,
         # seed 4: stuck for good on the ramp of a +0.40 m detour).
-        det = next((d for side in (1, -1) if (d := plan_detour(
-            zones, seg.start, seg.end, u_now, robot, sides=(side,))) is not None
-            and self._swept_beside(d, seg, robot, swept)), None)
-        if det is None:
+        for side in (1, -1):
+            det = plan_detour(zones, seg.start, seg.end, u_now, robot, sides=(side,))
+            if det is not None and self._swept_beside(det, seg, robot, swept):
+                break
+        else:
             return None
         a, b, c, d = to_world(det, seg.start, seg.end)
         here = tuple(map(float, np.asarray(seg.start) + max(u_now, 0.0) * t))
@@ -366,10 +367,7 @@ class TrackedMission(Mission):
         u = np.arange(det.u0, det.u1 + det.ramp + 0.05, 0.05)
         side = math.copysign(1.0, det.d)
         v = det.offset(u) + side * (footprint_extent(robot)[2] + self.DETOUR_BAND_M)
-        t = np.subtract(seg.end, seg.start) / max(seg.length, 1e-12)
-        n = np.array([-t[1], t[0]])
-        pts = np.asarray(seg.start) + u[:, None] * t + v[:, None] * n
-        return bool(np.all(swept(pts)))
+        return bool(np.all(swept(segment_to_world(seg.start, seg.end, u, v))))
 
     def _replan(self, x: float, y: float, zones: Sequence[m.ForbiddenZone],
                 swept: SweptFn, give_up: int = 0, heading: float = 0.0,

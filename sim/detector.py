@@ -25,10 +25,12 @@ from dataclasses import dataclass
 from typing import Annotated
 
 import numpy as np
+import shapely
 from msgspec import Meta
 from scipy.special import ndtr
 
 from robot_server import config
+from robot_server.gait.terrain import cells_inside
 from robot_server.port import BodyPose, DetectorSamples
 from sim.minefield import Minefield
 
@@ -167,8 +169,8 @@ class DetectorHead:
 
     ``command(t, head_body)`` stores the head path the robot asked for the next period;
     ``sense(pose)`` reads the detector along it with the body at its *true* ``pose`` (only the
-    simulator knows where the head really is); ``take()`` returns the readings once (the
-    backend puts them in the next frame's ``extras["detector"]``).
+    simulator knows where the head really is); ``take_extras()`` returns the readings and the
+    true head positions once (the backend puts them in the next frame's ``extras``).
     """
 
     def __init__(self, detector: DetectorSim) -> None:
@@ -200,15 +202,17 @@ class DetectorHead:
         self._out = DetectorSamples(t, hb, sig, h)
         self._truth = world
 
-    def take_truth(self) -> np.ndarray | None:
-        """The true world head positions (K, 2) [m] of the last readings, once (the
-        backend's ``extras["head_truth_xy"]``: what the runner checks touchdowns against)."""
-        out, self._truth = self._truth, None
-        return out
-
-    def take(self) -> DetectorSamples | None:
-        """The readings of the last sensed period (None if none since the last call)."""
-        out, self._out = self._out, None
+    def take_extras(self) -> dict[str, object]:
+        """A backend frame's detector extras, once: ``detector`` the readings of the last
+        sensed period (``DetectorSamples``) and ``head_truth_xy`` (K, 2) [m] where their
+        samples truly were (what the runner checks touchdowns against); {} if none since
+        the last call."""
+        out: dict[str, object] = {}
+        if self._out is not None:
+            out["detector"] = self._out
+        if self._truth is not None:
+            out["head_truth_xy"] = self._truth
+        self._out = self._truth = None
         return out
 
 
@@ -265,18 +269,9 @@ class SweptTruth:
     def mark_cleared(self, polygon: np.ndarray) -> None:
         """Add ground cleared by hand, the polygon (M, 2) [m, world] (where the operator put
         the robot down): the cells wholly inside it."""
-        import shapely
-
-        poly = shapely.polygons(np.asarray(polygon, dtype=float))
-        core = poly.buffer(-self.res * np.sqrt(0.5))
-        if core.is_empty:
-            return
-        x0, y0, x1, y1 = poly.bounds
-        i = np.arange(int(np.floor(x0 / self.res)), int(np.ceil(x1 / self.res)))
-        j = np.arange(int(np.floor(y0 / self.res)), int(np.ceil(y1 / self.res)))
-        gi, gj = (a.ravel() for a in np.meshgrid(i, j, indexing="ij"))
-        inside = shapely.contains_xy(core, (gi + 0.5) * self.res, (gj + 0.5) * self.res)
-        self._set(gi[inside], gj[inside])
+        i0, j0, hit = cells_inside(shapely.polygons(np.asarray(polygon, dtype=float)), self.res)
+        gi, gj = np.nonzero(hit)
+        self._set(gi + i0, gj + j0)
 
     def swept(self, xy: np.ndarray) -> np.ndarray:
         """(...,) bool: ``xy`` (..., 2) [m, world] lies in a truly swept cell."""

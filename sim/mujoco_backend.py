@@ -448,12 +448,8 @@ class MujocoBackend:
             s = self.sensors.measure(self.t, pose, q)
             compass, incl, nmea, q = s.compass_v, s.inclinometer, tuple(s.nmea), s.joint_angles
             extras["dgps_truth"] = s.dgps_truth
-        samples = None if self._head is None else self._head.take()
-        if samples is not None:
-            extras["detector"] = samples
-        truth_xy = None if self._head is None else self._head.take_truth()
-        if truth_xy is not None:
-            extras["head_truth_xy"] = truth_xy
+        if self._head is not None:
+            extras.update(self._head.take_extras())
         self._touchdowns.clear()
         self._slides.clear()
         self._slips.clear()

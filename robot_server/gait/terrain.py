@@ -260,24 +260,14 @@ class TerrainMap:
         self._mark(line.buffer(half_width, cap_style="flat"))
 
     def _mark(self, shape: shapely.Geometry) -> None:
-        res = self.swept_resolution
         x0, y0, x1, y1 = shape.bounds
         self._grow(np.array([x0, y0]), np.array([x1, y1]))
-        # A cell lies wholly inside the shape iff its centre lies in the shape eroded by the
-        # cell's half diagonal (conservative for any polygon).
-        core = shape.buffer(-res * np.sqrt(0.5))
-        if core.is_empty:
-            return
-        i0, j0 = np.floor((np.array([x0, y0]) - self._swept_origin) / res).astype(int)
-        i1, j1 = np.ceil((np.array([x1, y1]) - self._swept_origin) / res).astype(int)
+        i0, j0, hit = cells_inside(shape, self.swept_resolution, self._swept_origin)
         # The grid holds the bounds (``_grow``): clipping only drops a rounding cell.
-        i0, j0 = max(i0, 0), max(j0, 0)
-        i1, j1 = min(i1, self._swept.shape[0]), min(j1, self._swept.shape[1])
-        ni, nj = i1 - i0, j1 - j0
-        cx = np.repeat(self._swept_origin[0] + (np.arange(i0, i1) + 0.5) * res, nj)
-        cy = np.tile(self._swept_origin[1] + (np.arange(j0, j1) + 0.5) * res, ni)
-        hit = shapely.contains_xy(core, cx, cy).reshape(ni, nj)
-        self._swept[i0:i1, j0:j1] |= hit
+        a0, b0 = max(i0, 0), max(j0, 0)
+        a1 = min(i0 + hit.shape[0], self._swept.shape[0])
+        b1 = min(j0 + hit.shape[1], self._swept.shape[1])
+        self._swept[a0:a1, b0:b1] |= hit[a0 - i0:a1 - i0, b0 - j0:b1 - j0]
 
     def _grow(self, lo: np.ndarray, hi: np.ndarray) -> None:
         res = self.swept_resolution
@@ -298,6 +288,26 @@ class TerrainMap:
         di, dj = np.round((o - new_o) / res).astype(int)
         grid[di:di + self._swept.shape[0], dj:dj + self._swept.shape[1]] = self._swept
         self._swept, self._swept_origin = grid, new_o
+
+
+def cells_inside(shape: shapely.Geometry, res: float, origin: Sequence[float] = (0.0, 0.0)
+                 ) -> tuple[int, int, np.ndarray]:
+    """The cells of a raster (cell size ``res`` [m], cell (0, 0) with its lower corner at
+    ``origin``) lying wholly inside ``shape``: ``(i0, j0, hit)``, ``hit`` (ni, nj) bool over
+    the cells of the shape's bounding box from cell (i0, j0)."""
+    x0, y0, x1, y1 = shape.bounds
+    o = np.asarray(origin, dtype=float)
+    i0, j0 = (int(k) for k in np.floor((np.array([x0, y0]) - o) / res))
+    i1, j1 = (int(k) for k in np.ceil((np.array([x1, y1]) - o) / res))
+    ni, nj = i1 - i0, j1 - j0
+    # A cell lies wholly inside the shape iff its centre lies in the shape eroded by the
+    # cell's half diagonal (conservative for any polygon).
+    core = shape.buffer(-res * np.sqrt(0.5))
+    if core.is_empty:
+        return i0, j0, np.zeros((ni, nj), bool)
+    cx = np.repeat(o[0] + (np.arange(i0, i1) + 0.5) * res, nj)
+    cy = np.tile(o[1] + (np.arange(j0, j1) + 0.5) * res, ni)
+    return i0, j0, shapely.contains_xy(core, cx, cy).reshape(ni, nj)
 
 
 def grid_height_fn(grid: TerrainGrid) -> HeightFn:

@@ -133,6 +133,13 @@ def time_to_wall(
     return np.minimum(psi / abs(omega), TIME_CAP)
 
 
+def _in_box(px: float, py: float, x0: float, y0: float, x1: float, y1: float,
+            eps: float) -> bool:
+    """(px, py) inside the box [x0, x1] × [y0, y1] grown by ``eps`` (the array version's
+    ``(p >= lo − eps) & (p <= hi + eps)``, in plain floats)."""
+    return x0 - eps <= px <= x1 + eps and y0 - eps <= py <= y1 + eps
+
+
 def _time_to_wall_straight_rows(
     p: np.ndarray, lo: np.ndarray, hi: np.ndarray, v: np.ndarray
 ) -> np.ndarray:
@@ -142,8 +149,7 @@ def _time_to_wall_straight_rows(
     ux, uy = -float(v[0]), -float(v[1])
     out = []
     for (px, py), (x0, y0), (x1, y1) in zip(p.tolist(), lo.tolist(), hi.tolist(), strict=True):
-        if not (px >= x0 - 1e-12 and px <= x1 + 1e-12 and py >= y0 - 1e-12
-                and py <= y1 + 1e-12):
+        if not _in_box(px, py, x0, y0, x1, y1, 1e-12):
             out.append(0.0)
             continue
         t = TIME_CAP
@@ -173,8 +179,7 @@ def _time_to_wall_turning_rows(
     two_pi = 2 * math.pi
     out = []
     for (px, py), (x0, y0), (x1, y1) in zip(p.tolist(), lo.tolist(), hi.tolist(), strict=True):
-        if not (px >= x0 - 1e-12 and px <= x1 + 1e-12 and py >= y0 - 1e-12
-                and py <= y1 + 1e-12):
+        if not _in_box(px, py, x0, y0, x1, y1, 1e-12):
             out.append(0.0)
             continue
         qx, qy = px - cx, py - cy
@@ -200,8 +205,7 @@ def _time_to_wall_turning_rows(
         ang = -omega * (1e-7 / (w * max(r, 1e-6)))
         ca, sa = math.cos(ang), math.sin(ang)
         fx, fy = cx + ca * qx - sa * qy, cy + sa * qx + ca * qy
-        if not (fx >= x0 - 1e-15 and fx <= x1 + 1e-15 and fy >= y0 - 1e-15
-                and fy <= y1 + 1e-15):
+        if not _in_box(fx, fy, x0, y0, x1, y1, 1e-15):
             psi = 0.0
         out.append(min(psi / w, TIME_CAP))
     return np.array(out, dtype=float)

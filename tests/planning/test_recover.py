@@ -12,6 +12,7 @@ import shapely
 from protocol import messages as m
 from robot_server.missions import TrackedMission, load_mission
 from robot_server.model import SILO6
+from robot_server.planning.path import Segment
 
 FIELD = [(0.0, 0.0), (6.0, 0.0), (6.0, 5.0), (0.0, 5.0)]
 ROBOT = SILO6()
@@ -25,16 +26,21 @@ def mission() -> TrackedMission:
     return out
 
 
+def on_first_lane() -> tuple[TrackedMission, int, Segment]:
+    """A fresh mission whose tracker is on its first sweep lane: (mission, index, lane)."""
+    mis = mission()
+    lane = next(i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep")
+    mis.tracker.segment = mis.segment = lane
+    return mis, lane, mis.path.segments[lane]
+
+
 def swept_below(y0: float):
     """A swept-ground map: everything south of ``y0`` [m] swept."""
     return lambda xy: np.asarray(xy)[..., 1] < y0
 
 
 def test_recoveries_from_one_place_escalate_and_end() -> None:
-    mis = mission()
-    lane = next(i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep")
-    mis.tracker.segment = mis.segment = lane
-    s = mis.path.segments[lane]
+    mis, lane, s = on_first_lane()
     x, y = s.start[0] + 0.5 * (s.end[0] - s.start[0]), s.start[1] + 0.5 * (s.end[1] - s.start[1])
     zones = [m.ForbiddenZone(x=x + 0.5, y=y + 0.3, radius=0.09, safety_radius=0.125,
                              source="alarm", id="z1", alarm_id="r-1")]
@@ -68,9 +74,7 @@ def test_a_recovery_elsewhere_starts_again_with_a_detour_or_plain_replan() -> No
 
 
 def test_the_given_up_disc_lies_ahead_of_the_body() -> None:
-    mis = mission()
-    lane = next(i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep")
-    mis.tracker.segment = mis.segment = lane
+    mis, lane, _ = on_first_lane()
     x, y = mis.path.segments[lane].start
     for _ in range(TrackedMission.MAX_RECOVERIES_HERE):
         seg = mis.path.segments[min(mis.segment, len(mis.path.segments) - 1)]
@@ -89,10 +93,7 @@ def test_a_robot_creeping_between_stops_gets_a_new_plan_each_time() -> None:
     # The 10 m × 10 m survey benchmark: the gait crept a few centimetres between stops, and
     # each re-plan from the new spot was the plan it was stuck on (13 segments, 44.9 m, five
     # times) — new by its exact coordinates only. Plans within SAME_PLAN_M are one plan.
-    mis = mission()
-    lane = next(i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep")
-    mis.tracker.segment = mis.segment = lane
-    s = mis.path.segments[lane]
+    mis, lane, s = on_first_lane()
     x, y = s.start[0] + 0.4 * (s.end[0] - s.start[0]), s.start[1] + 0.4 * (s.end[1] - s.start[1])
     zones = [m.ForbiddenZone(x=x + 0.6, y=y - 0.45, radius=0.09, safety_radius=0.125,
                              source="alarm", id="z1", alarm_id="r-1")]
@@ -115,10 +116,7 @@ def test_a_hemmed_in_robot_backs_out_along_its_own_trail_then_replans() -> None:
     # where it stands reaches the rest: the 30 m² survey, seed 4), the robot walks back
     # over the ground its body came along — swept before it got there — without turning,
     # and the rest of the field is planned from there.
-    mis = mission()
-    lane = next(i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep")
-    mis.tracker.segment = mis.segment = lane
-    s = mis.path.segments[lane]
+    mis, lane, s = on_first_lane()
     h = np.array([np.cos(s.heading), np.sin(s.heading)])
     walked = [np.asarray(s.start) + u * h for u in np.arange(0.0, 2.01, 0.05)]
     for p in walked:
@@ -146,10 +144,7 @@ def test_a_detour_shifts_the_feet_towards_swept_ground_only() -> None:
     # beside it, and the feet would find nothing to land on (the 36 m² L survey, seed 4,
     # stuck for good half-way up such a ramp).
     for swept_side in (1, -1):
-        mis = mission()
-        lane = next(i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep")
-        mis.tracker.segment = mis.segment = lane
-        s = mis.path.segments[lane]
+        mis, lane, s = on_first_lane()
         h = np.array([np.cos(s.heading), np.sin(s.heading)])
         n = np.array([-h[1], h[0]])
         p = np.asarray(s.start) + 1.0 * h
@@ -162,8 +157,7 @@ def test_a_detour_shifts_the_feet_towards_swept_ground_only() -> None:
             zones = [m.ForbiddenZone(x=float(zone[0]), y=float(zone[1]), radius=0.09,
                                      safety_radius=0.125, source="alarm", id="z1",
                                      alarm_id="a")]
-            mis = mission()
-            mis.tracker.segment = mis.segment = lane
+            mis, _, _ = on_first_lane()
             text = mis.recover(float(p[0]), float(p[1]), zones, ROBOT, swept)
             assert text is not None
             if detour_ok:  # the zone on the unswept side: crab away from it, onto swept ground
