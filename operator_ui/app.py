@@ -165,11 +165,13 @@ class Station:
         self.build_log.append(time.perf_counter() - t0)
         with self._lock:
             self.consoles[client.client_id] = console
-        console.refresh(force=True)
+        console.run_soon(lambda: console.refresh(force=True), "refresh console")
 
     def _on_client_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            self.consoles.pop(client.client_id, None)
+            console = self.consoles.pop(client.client_id, None)
+        if console is not None:
+            console.close()
         # A page that held control is gone: stop its streams at once (the robot's deadman
         # stops the robot, DESIGN cmd/teleop) and free its robots for the others.
         stopped = [rid for rid, s in list(self._teleop.items())
@@ -185,17 +187,18 @@ class Station:
         with self._lock:
             return list(self.consoles.values())
 
-    def broadcast(self, text: str | None = None) -> None:
-        """Refresh every console's header now (and show ``text`` in each)."""
+    def broadcast(self, text: str | None = None, *, author: int | None = None) -> None:
+        """Refresh every console's header now (and show ``text`` in each but the console
+        ``author`` whose action it tells: that one shows its own answer)."""
         for c in self.console_list():
-            try:
-                if text:
+            def show(c: Console = c) -> None:
+                if text and c.id != author:
                     c.say("warn", text)
                 c.header.refresh()
                 c.drive.refresh()
                 c.client.flush()  # now, not at the end of viser's send window
-            except Exception as e:  # noqa: BLE001 - one broken tab must not stop the others
-                self.link.stats.last_error = f"broadcast: {e}"
+
+            c.run_soon(show, "broadcast")
 
     # ------------------------------------------------------------------ control owners
     def take_control(self, rid: str, owner: Owner, *, take_over: bool = False) -> str:
@@ -206,7 +209,7 @@ class Station:
             self.teleop(rid).owner_gone(prev.client_id)
         self._control_changed(rid, owner)
         self.broadcast(f"{owner.label} took over control of {rid} from {prev.label}"
-                       if prev else None)
+                       if prev else None, author=owner.client_id)
         return f"You control {rid}."
 
     def release_control(self, rid: str, client_id: int) -> bool:
@@ -418,11 +421,7 @@ class Station:
                 self.link.stats.errors += 1
                 self.link.stats.last_error = f"refresh: {e}"
             for c in self.console_list():
-                try:
-                    c.refresh()
-                except Exception as e:  # noqa: BLE001
-                    self.link.stats.errors += 1
-                    self.link.stats.last_error = f"refresh console: {e}"
+                c.refresh_soon()
 
     def refresh_shared(self) -> None:
         """Redraw the shared layers that changed: footholds, swept areas, alarms."""
@@ -440,6 +439,8 @@ class Station:
             s.close()
         self.link.close()
         self.server.stop()
+        for c in self.console_list():
+            c.close()
         self.db.close()
 
 

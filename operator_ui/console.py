@@ -10,7 +10,9 @@ changes another, and a new field in tab 2 leaves tab 1's scene alone.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Coroutine
+from concurrent.futures import ThreadPoolExecutor
+from typing import TYPE_CHECKING, Any
 
 import viser
 
@@ -55,6 +57,17 @@ class Console:
         self.name = ""
         """The operator's name, if they typed one (Telemetry tab)."""
         self.selected: str | None = None
+        # viser runs every `def` callback in one pool of 32 threads shared by all pages, so
+        # two quick actions of one operator (New field, then Import) ran at once and the
+        # slower finished last, undoing the other. One worker per console applies this
+        # page's actions one at a time, in the order the page sent them; E-STOP alone does
+        # not queue behind them (``urgent``).
+        self._shared_pool = client.gui._thread_executor
+        self.actions = ThreadPoolExecutor(max_workers=1,
+                                          thread_name_prefix=f"console-{client.client_id}")
+        client.gui._thread_executor = self.actions
+        client.scene._thread_executor = self.actions
+        self._refresh_queued = False
         self.gui = client.gui
         self.scene = ConsoleScene(client)
         with client.atomic():
@@ -73,6 +86,49 @@ class Console:
             with tabs.add_tab("Alarms", viser.Icon.ALERT_TRIANGLE):
                 self.alarms = AlarmsPanel(self)
         self.tabs = tabs
+
+    def urgent(self, fn: Callable[[viser.GuiEvent], None]
+               ) -> Callable[[viser.GuiEvent], Coroutine[Any, Any, None]]:
+        """An event handler running ``fn`` at once in viser's shared pool, ahead of this
+        console's queued actions (viser awaits an ``async`` handler on its event loop, which
+        only hands ``fn`` over)."""
+        async def handler(ev: viser.GuiEvent) -> None:
+            self._shared_pool.submit(fn, ev)
+        return handler
+
+    def close(self) -> None:
+        """The page is gone: its queued actions still run, then the worker ends."""
+        self.actions.shutdown(wait=False)
+
+    def run_soon(self, fn: Callable[[], None], what: str) -> None:
+        """Run ``fn`` among this page's actions, after those already queued: the station's
+        threads change a console only this way (a 5 Hz refresh reading the field list while
+        a Save rewrote it loaded the old field over the name being typed). A failure is
+        counted in the link's stats as ``what``, it stops nothing else."""
+        def guarded() -> None:
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001 - a display bug must not stop the station
+                self.station.link.stats.errors += 1
+                self.station.link.stats.last_error = f"{what}: {e}"
+
+        try:
+            self.actions.submit(guarded)
+        except RuntimeError:  # the page closed (its worker is shut down)
+            pass
+
+    def refresh_soon(self) -> None:
+        """Queue one ``refresh`` unless one is waiting already (a page busy with a long
+        action gets one refresh after it, not a backlog of them)."""
+        if self._refresh_queued:
+            return
+        self._refresh_queued = True
+
+        def once() -> None:
+            self._refresh_queued = False
+            self.refresh()
+
+        self.run_soon(once, "refresh console")
 
     @property
     def label(self) -> str:

@@ -203,8 +203,7 @@ class HeaderPanel:
             if self.robot.value in st.fleet.ids():
                 console.select(self.robot.value)
 
-        @self.estop_button.on_click
-        def _(_: viser.GuiEvent) -> None:
+        def press_estop(_: viser.GuiEvent) -> None:
             rid = console.selected
             # Acknowledge the press in this page at once, then the robot's answer.
             self.banner.content = self._banner.replace(
@@ -214,6 +213,8 @@ class HeaderPanel:
             kind, text = st.estop(rid)
             console.say(kind, text)
             self.refresh(force=True)
+
+        self.estop_button.on_click(console.urgent(press_estop))
 
         @self.take.on_click
         def _(_: viser.GuiEvent) -> None:

@@ -173,7 +173,10 @@ def geojson_feature(ring_lonlat: list[tuple[float, float]], name: str) -> str:
 def test_imports_take_the_datum_and_name_from_the_file(console_page) -> None:
     st, page, con = console_page
     page.get_by_role("tab", name="Fields").click()
-    new_field(page)
+    # New field, paste and import at once, without waiting for each answer: a page's actions
+    # apply in the order they were made (they once ran at the same time in viser's thread
+    # pool, and the New field finishing last wiped the import).
+    page.get_by_role("button", name="New field").click()
     form = Datum()  # the form's default datum (the thesis's test point)
     # A 30 × 20 m field 20 km east of the form's datum, named in its properties.
     far = [form.local_to_latlon(20_000.0 + x, y) for x, y in
