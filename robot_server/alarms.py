@@ -840,6 +840,14 @@ class AlarmMerger:
             # provisional zones and waits (``_deferred``), reported at ``flush`` if no later
             # cluster locates it better.
             vague = [sigma_radius(fc) > p.max_fit_sigma_m for _, _, fc in peaks]
+            # Vague a second time (an earlier cluster left it waiting already): the passes it
+            # waited for came and did not pinpoint it — the robot stands beside it, its arm
+            # sweeping the same part of the response (the 10 m survey, seed 0: eleven
+            # provisional zones piled round one waiting object and held the robot). It is
+            # reported now, the better located of the two looks.
+            again = [v and not edge[i] and self._waiting_near(pos) is not None
+                     for (i, pos, _), v in zip(peaks, vague, strict=True)]
+            vague = [v and not a for v, a in zip(vague, again, strict=True)]
             # A waiting peak on an object already alarmed (its arm swept it again from a
             # pass end) waits for nothing: that alarm's final zone holds it.
             wait = [(bool(edge[i]) or v) and not self._near_alarm(pos[0], pos[1])
@@ -860,8 +868,19 @@ class AlarmMerger:
                 if v:
                     self._deferred.append((c, i, pos, fit_cov, float(s[i])))
                     continue
-                out.append(self._record(c, i, pos, fit_cov, float(s[i])))
+                look = (c, i, pos, fit_cov, float(s[i]))
+                before = self._waiting_near(pos)
+                if before is not None and sigma_radius(before[3]) < sigma_radius(fit_cov):
+                    look = before
+                out.append(self._record(*look))
         return out
+
+    def _waiting_near(self, pos: np.ndarray
+                      ) -> tuple[_Cluster, int, np.ndarray, np.ndarray, float] | None:
+        """The object waiting to be pinpointed (``_deferred``) within ``duplicate_radius_m``
+        of ``pos`` [m], if any."""
+        r = self.params.duplicate_radius_m
+        return next((d for d in self._deferred if np.hypot(*(d[2] - pos)) < r), None)
 
     def _record(self, c: _Cluster, i: int, pos: np.ndarray, fit_cov: np.ndarray,
                 signal: float) -> AlarmRecord:

@@ -213,6 +213,8 @@ class RobotLoop:
         self._reports: list[m.MissionReport] = []
         self._mission_t0: float | None = None
         self.stuck_events = 0
+        self._stuck_on: set[str] = set()
+        """Provisional zones beside a robot waiting for its operator (``_stuck``)."""
         self._restore_alarm_zones()
 
     # ------------------------------------------------------------------ clock and state
@@ -284,6 +286,8 @@ class RobotLoop:
                          position=(float(est.x), float(est.y)))
         if self.safety.status.state is SafetyState.STUCK and self.safety.status.tick == tick:
             self._stuck(now)
+        elif self.safety.status.state is SafetyState.STUCK and self._stuck_on:
+            self._unstick_if_withdrawn(now)
         sensed = gait = det = mstep = None
         requested = command = ZERO
         reachable = np.ones(6, bool)
@@ -494,6 +498,23 @@ class RobotLoop:
         self.event("warning", "stuck",
                    f"stuck at ({x:.2f}, {y:.2f}) beside zones {ids}: release a zone (mark its "
                    "alarm false), re-plan from here, or drive the robot out")
+        self._stuck_on = {z.id for z in self.blocking_zones()
+                          if z.source == "alarm" and z.alarm_id is None}
+
+    def _unstick_if_withdrawn(self, now: float) -> None:
+        """A robot waiting for its operator beside provisional zones (an object still being
+        located) goes on by itself once the merger withdraws one: the final zone that
+        replaces them is smaller, the way may be clear (the 1.5 m strip, seed 13: stuck for
+        good beside eight provisional zones that were withdrawn 6 s later). If it is not,
+        it stops again and its mission's ways on start afresh."""
+        have = {z.id for z in self.terrain.zones}
+        gone = sorted(self._stuck_on - have)
+        if not gone or not self.safety.mission_loaded:
+            return
+        self._stuck_on = set()
+        text = f"provisional zone(s) {', '.join(gone)} withdrawn: resuming"
+        self.event("info", "stuck", text)
+        self.safety.resume(now, self.tick_count, text)
 
     def _finish_mission(self, end: str) -> None:
         """The mission's report: swept area, remnants, stuck events (``take_report``)."""
@@ -582,6 +603,7 @@ class RobotLoop:
         self.mission = mission
         self._mission_t0 = None
         self.stuck_events = 0
+        self._stuck_on = set()
         length = "" if mission.path is None else (
             f": {len(mission.path)} segments, {mission.path.length:.2f} m")
         self.event("info", "mission_loaded", f"mission {mission.mission_id} loaded{length}")

@@ -265,6 +265,13 @@ class TrackedMission(Mission):
         if self.area is None:
             return None
         ahead = max(0, tries - self.MAX_TRIES_HERE - self.MAX_REPLANS_HERE + 1)
+        if tries > self.MAX_TRIES_HERE:
+            # A plan from here has not freed it (the gait cannot take the plan's first step
+            # from this stance: seed 0 of the 10 m survey stood 60 s at one spot through
+            # five re-plans): back out over its own track first, then re-plan from there.
+            text = self._retreat(x, y, zones, swept, heading, give_up=ahead)
+            if text is not None:
+                return text
         text = self._replan(x, y, zones, swept, give_up=ahead, heading=heading)
         return text if text is not None else self._retreat(x, y, zones, swept, heading)
 
@@ -294,7 +301,7 @@ class TrackedMission(Mission):
         return []
 
     def _retreat(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], swept: SweptFn,
-                 heading: float) -> str | None:
+                 heading: float, give_up: int = 0) -> str | None:
         """Walk back along the walked path (``RETREAT_M``) and re-plan the rest from there:
         a robot between zones that the planner's body clearance closes off (the gait
         walked in, the planner sees no way out) backs out over its own swept track, legs
@@ -304,7 +311,8 @@ class TrackedMission(Mission):
             if not back or math.dist(back[-1], (x, y)) < 0.25:
                 continue
             bx, by = back[-1]
-            text = self._replan(bx, by, zones, swept, heading=heading, via=[(x, y), *back])
+            text = self._replan(bx, by, zones, swept, give_up=give_up, heading=heading,
+                                via=[(x, y), *back])
             if text is not None:
                 return f"backed out {dist:.1f} m along its track, then {text}"
         return None
@@ -394,7 +402,8 @@ class TrackedMission(Mission):
             if k:
                 r = k * self.BLOCKED_RADIUS_M
                 d = self.BLOCKED_AHEAD_M + r - self.BLOCKED_RADIUS_M
-                cx, cy = x + d * math.cos(heading), y + d * math.sin(heading)
+                ox, oy = via[0] if via else (x, y)  # ahead of where it was stuck
+                cx, cy = ox + d * math.cos(heading), oy + d * math.sin(heading)
                 disc = shapely.Point(cx, cy).buffer(r, quad_segs=8)
                 extra.append(disc)
                 given_up = (f"; gave up the ground within {r:.1f} m of ({cx:.2f}, {cy:.2f}) "
@@ -479,6 +488,12 @@ class TrackedMission(Mission):
             "segments": [[s.start[0], s.start[1], s.end[0], s.end[1], s.kind.value]
                          for s in self.path.segments],
             "segment": self.segment, "done": self.done,
+            # A coverage mission's field: after a restart it can still re-plan around alarms.
+            **({"area": self.area, "obstacles": self.obstacles,
+                "coverage": {"swath_m": self.coverage.swath_m,
+                             "angle_deg": self.coverage.angle_deg,
+                             "headland_m": self.coverage.headland_m}}
+               if self.area is not None and self.coverage is not None else {}),
         }
 
 
@@ -530,8 +545,8 @@ def plan_path(req: m.MissionLoadRequest, start: tuple[float, float]) -> Coverage
             pts = [start, *pts]
         return CoveragePath.from_points(pts)
     if isinstance(mis, m.CoverageMission):
-        params = CoverageParams(swath_m=mis.swath_m, angle_deg=mis.angle_deg)
-        return plan_coverage(mis.field, params, obstacles=mis.obstacles, start=start)
+        return plan_coverage(mis.field, coverage_params(mis), obstacles=mis.obstacles,
+                             start=start)
     raise ValueError(f"mission: {type(mis).__name__} has no path")
 
 
@@ -555,8 +570,14 @@ def load_mission(req: m.MissionLoadRequest, start: tuple[float, float],
     if isinstance(mis, m.CoverageMission):
         out.area = [tuple(map(float, p)) for p in mis.field]  # type: ignore[misc]
         out.obstacles = [[tuple(map(float, p)) for p in o] for o in mis.obstacles]  # type: ignore[misc]
-        out.coverage = CoverageParams(swath_m=mis.swath_m, angle_deg=mis.angle_deg)
+        out.coverage = coverage_params(mis)
     return out
+
+
+def coverage_params(mis: m.CoverageMission) -> CoverageParams:
+    """The planner parameters a coverage request asks for (the rest: the defaults)."""
+    return CoverageParams(swath_m=mis.swath_m, angle_deg=mis.angle_deg,
+                          headland_m=mis.headland_m)
 
 
 def teleop_command(cmd: m.TeleopCommand) -> GaitCommand:
@@ -587,9 +608,16 @@ def mission_from_record(rec: dict, tracking: TrackingParams | None = None) -> Mi
         if not 0 <= segment <= len(segs):
             raise ValueError(f"segment {segment} outside 0..{len(segs)}")
         tracker.segment = segment
-        return TrackedMission(mission_id=str(rec["mission_id"]), kind=str(rec["kind"]),
-                              speed=float(rec["speed"]), path=path, tracker=tracker,
-                              segment=segment, done=bool(rec["done"]))
+        out = TrackedMission(mission_id=str(rec["mission_id"]), kind=str(rec["kind"]),
+                             speed=float(rec["speed"]), path=path, tracker=tracker,
+                             segment=segment, done=bool(rec["done"]))
+        if rec.get("area") is not None:
+            out.area = [(float(x), float(y)) for x, y in rec["area"]]
+            out.obstacles = [[(float(x), float(y)) for x, y in o] for o in rec["obstacles"]]
+            c = rec["coverage"]
+            out.coverage = CoverageParams(swath_m=float(c["swath_m"]),
+                                          angle_deg=c["angle_deg"], headland_m=c["headland_m"])
+        return out
     except (KeyError, TypeError) as e:
         raise ValueError(f"mission record: missing or malformed {e}") from None
 

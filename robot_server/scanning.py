@@ -497,16 +497,26 @@ def sweep_lead(
 def walks_on_swept_ground(command: GaitCommand, pose: BodyPose, robot: SILO6,
                           swept: Callable[[np.ndarray], np.ndarray],
                           distance_m: float = 0.3, grid_m: float = 0.03,
-                          spin_radius_m: float | None = None) -> bool:
-    """Whether every point a foot can reach (the work volumes grown by the foot radius,
-    ``footprint_extent``) stays on swept ground while the body moves ``distance_m`` [m] as
-    ``command`` asks (or, spinning, turns by ``distance_m`` / 0.6 m rad): the robot may then
-    go there without waiting for the arm — back along its own track, sideways onto a lane
-    already swept. ``swept`` answers for world points (..., 2).
+                          spin_radius_m: float | None = None,
+                          min_swept: float = 0.5) -> bool:
+    """Whether the feet keep swept ground to land on while the body moves ``distance_m``
+    [m] as ``command`` asks (or, spinning, turns by ``distance_m`` / 0.6 m rad): the robot may
+    then go there without waiting for the arm — back along its own track, sideways onto a
+    lane already swept, on along ground the arm swept ahead. Checked at every quarter of the
+    motion over each leg's work volume grown by the foot radius: at least ``min_swept`` of
+    each leg's is swept (all of it for a turn in place). The foothold search keeps each foot
+    on the swept part (the terrain map forbids the rest), so this only decides whether the
+    body need wait. Asking the whole reach to be swept held the body whenever the arm's lead
+    fell a few millimetres short, often with a tripod in phase 2, whose footholds were then
+    searched again for a standing body and not found; and a robot backing out with its body
+    turned reaches beyond its own track with its outer feet (the 10 m survey, seed 0: stuck
+    beside one object for good at 776 s with it; without, no stuck event in 3,660 s).
+    ``swept`` answers for world points (..., 2).
 
     ``spin_radius_m`` [m]: for a turn in place, the ground its feet need is the disc of that
-    radius instead (``planning.footprint``: the gait spins with its feet within 0.55 m of the
-    centre; the planner turns only where that disc, plus its margin, is swept)."""
+    radius instead, all of it swept (``planning.footprint``: the gait spins with its feet
+    within 0.55 m of the centre; the planner turns only where that disc, plus its margin, is
+    swept)."""
     spinning = command.mode is GaitMode.SPIN or command.speed <= 1e-9
     if spinning and spin_radius_m is not None:
         rr, aa = np.meshgrid(np.arange(0.0, spin_radius_m + 1e-9, grid_m),
@@ -514,18 +524,18 @@ def walks_on_swept_ground(command: GaitCommand, pose: BodyPose, robot: SILO6,
         disc = np.column_stack([pose.x + (rr * np.cos(aa)).ravel(),
                                 pose.y + (rr * np.sin(aa)).ravel()])
         return bool(np.all(swept(disc)))
-    xf, xr, ym = footprint_extent(robot)
-    gx, gy = np.meshgrid(np.arange(xr, xf + 1e-9, grid_m), np.arange(-ym, ym + 1e-9, grid_m))
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
-    inside = np.zeros(len(pts), bool)
+    if spinning:
+        min_swept = 1.0
     r = robot.foot_radius
+    legs = []
     for wv in robot.work_volumes:
         (x0, x1), (y0, y1) = wv.x_range, wv.y_range
-        inside |= ((pts[:, 0] >= x0 - r) & (pts[:, 0] <= x1 + r)
-                   & (pts[:, 1] >= y0 - r) & (pts[:, 1] <= y1 + r))
-    pts = pts[inside]
+        gx, gy = np.meshgrid(np.arange(x0 - r, x1 + r + 1e-9, grid_m),
+                             np.arange(y0 - r, y1 + r + 1e-9, grid_m))
+        legs.append(np.column_stack([gx.ravel(), gy.ravel()]))
+    sizes = [len(p) for p in legs]
+    pts = np.vstack(legs)
     c, s = np.cos(pose.yaw), np.sin(pose.yaw)
-    out = []
     for f in np.linspace(0.0, 1.0, 4):
         if command.mode is GaitMode.SPIN or command.speed <= 1e-9:
             dyaw = np.sign(command.yaw_rate) * f * distance_m / 0.6
@@ -535,9 +545,12 @@ def walks_on_swept_ground(command: GaitCommand, pose: BodyPose, robot: SILO6,
             a = pose.yaw + command.crab_angle
             ox, oy = pose.x + f * distance_m * np.cos(a), pose.y + f * distance_m * np.sin(a)
             cy, sy = c, s
-        out.append(np.column_stack([ox + cy * pts[:, 0] - sy * pts[:, 1],
+        ok = swept(np.column_stack([ox + cy * pts[:, 0] - sy * pts[:, 1],
                                     oy + sy * pts[:, 0] + cy * pts[:, 1]]))
-    return bool(np.all(swept(np.vstack(out))))
+        if any(part.mean() < min_swept - 1e-12
+               for part in np.split(ok, np.cumsum(sizes)[:-1])):
+            return False
+    return True
 
 
 class SweptGround(Protocol):

@@ -222,7 +222,12 @@ class PathTracker:
             for s in reversed(segs[:i]):
                 if s.kind is SegmentKind.SWEEP:
                     return s.heading
-        elif not self.params.connector_turn:
+            # A plan that starts by backing out (``TrackedMission._retreat``) has no swath
+            # before it: hold the heading it has. Taking the next lane's made a stuck robot
+            # turn at the yaw-rate limit while it backed out between the zones, and no
+            # foothold fitted that motion (the 10 m survey, seed 0: stuck for good).
+            return yaw
+        if not self.params.connector_turn:
             return segs[i - 1].heading
         for s in segs[i + 1 :]:
             if s.kind is SegmentKind.SWEEP:

@@ -243,3 +243,29 @@ def test_zones_kept_for_waiting_objects_go_when_each_is_located() -> None:
     assert len(alarms) == 1 and np.hypot(alarms[0].x - 3.0, alarms[0].y) < 0.02
     assert len(merger._kept) == 1 and merger._kept[0][1] == kept_a
     assert not any(z in withdrawn for z in kept_a)
+
+
+def test_an_object_vague_twice_is_reported_at_the_second_look() -> None:
+    # Two passes on one side of an object locate it vaguely (σ above max_fit_sigma_m): it
+    # waits for the coming passes. A robot held beside it sweeps the same side again: the
+    # second look is no better, and waiting longer only piled provisional zones round it
+    # (the 10 m survey, seed 0: eleven). It is reported then, the better of the two looks.
+    params = AlarmParams()
+    t, xy, s = _passes([(0.0, 0.0, 0.03, 5.0)], np.array([0.06, 0.07]))
+    merger = AlarmMerger(params)
+    alarms = []
+
+    def look(t0: float) -> None:
+        for i in range(0, len(t), 5):
+            alarms.extend(merger.feed(t[i:i + 5] + t0, xy[i:i + 5], s[i:i + 5],
+                                      np.eye(2) * 1e-4, 4, 0.8).alarms)
+        alarms.extend(merger.feed(np.array([t0 + 40.0]), np.array([[10.0, 0.0]]), np.zeros(1),
+                                  np.eye(2) * 1e-4, 4, 0.8).alarms)
+
+    look(0.0)
+    assert not alarms and len(merger._deferred) == 1
+    assert sigma_radius(merger._deferred[0][3]) > params.max_fit_sigma_m
+    look(60.0)
+    assert len(alarms) == 1 and not merger._deferred
+    assert np.hypot(alarms[0].x, alarms[0].y) < 0.05
+    assert merger.flush().alarms == ()

@@ -16,6 +16,7 @@ from robot_server.scanning import (
     head_world_covariance,
     start_footprint,
     sweep_lead,
+    walks_on_swept_ground,
 )
 
 ARM = ArmGeometry()
@@ -194,3 +195,23 @@ def test_start_footprint_holds_every_reachable_foothold() -> None:
     from matplotlib.path import Path
     feet = pose.to_world(ROBOT.nominal_feet())[:, :2]
     assert Path(poly).contains_points(feet).all()
+
+
+def test_a_robot_backing_out_turned_off_its_track_may_go_without_the_arm() -> None:
+    # The 10 m survey, seed 0: backing out 21° off the strip it had swept, the outer feet
+    # reach beyond the strip; asking for all their reach held the robot for good. Each
+    # leg keeping at least half its work volume on swept ground is enough (the foothold
+    # search keeps the feet there); a strip too narrow for that still holds it.
+    pose = BodyPose(5.05, 2.39, 0.0, 0.0, 0.0, np.radians(21.0))
+    back = GaitCommand(crab_angle=np.pi, speed=0.05, yaw_rate=0.0)
+
+    def strip(y0: float, y1: float):
+        return lambda xy: (np.asarray(xy)[..., 1] >= y0) & (np.asarray(xy)[..., 1] <= y1)
+
+    assert walks_on_swept_ground(back, pose, ROBOT, strip(1.74, 2.94))
+    assert not walks_on_swept_ground(back, pose, ROBOT, strip(1.74, 2.94), min_swept=1.0)
+    assert not walks_on_swept_ground(back, pose, ROBOT, strip(2.2, 2.6))
+    # Turning in place needs all of the spin disc swept.
+    spin = GaitCommand(crab_angle=0.0, speed=0.0, yaw_rate=0.08, mode=GaitMode.SPIN)
+    assert not walks_on_swept_ground(spin, pose, ROBOT, strip(1.74, 2.94), spin_radius_m=0.57)
+    assert walks_on_swept_ground(spin, pose, ROBOT, strip(1.5, 3.0), spin_radius_m=0.57)

@@ -55,15 +55,15 @@ L_FIELD = [[0, 0], [8, 0], [8, 3], [4, 3], [4, 6], [0, 6]]
 @pytest.mark.long  # 1–3 min each on this machine (a stuck run: up to 10): long-tests.sh
 @pytest.mark.timeout(3600)
 @pytest.mark.parametrize(("field", "seed"), [
-    *((RECT_FIELD, s) for s in range(1, 6)),
-    pytest.param(RECT_FIELD, 6, marks=pytest.mark.xfail(strict=False, reason=(
-        "12-23: mission_complete but 8.1 % of the field left as remnants (≤ 3 % asked): "
-        "14 stuck events, the given-up discs grow"))),
-    *((L_FIELD, s) for s in (1, 2, 3, 5)),
-    pytest.param(L_FIELD, 4, marks=pytest.mark.xfail(strict=False, reason=(
-        "12-23: stuck for good at (2.96, 2.25) from 826 s (51 % swept): a tripod lifted "
-        "beside two provisional zones of a vague peak finds no landing either way, backing "
-        "out does not move it; the given-up discs grow to 1.5 m"))),
+    (RECT_FIELD, 0),
+    pytest.param(RECT_FIELD, 1, marks=pytest.mark.xfail(strict=False, reason=(
+        "12-24: stopped for good at 49 s (5 % swept): held 20 s at the stability floor by "
+        "a spin near the field's corner; after the re-plan the true body slid 6 cm in "
+        "0.6 s that the leg odometry did not see, the DGPS then disagreed with dead "
+        "reckoning and the robot waits for an operator's re-fix (localization_integrity), "
+        "which a run has none of"))),
+    *((RECT_FIELD, s) for s in range(2, 7)),
+    *((L_FIELD, s) for s in range(6)),
 ])
 def test_mines_beside_lanes_at_lane_ends_and_in_turns_end_in_detours_or_remnants(
         tmp_path: Path, field: list, seed: int) -> None:

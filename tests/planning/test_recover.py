@@ -165,3 +165,49 @@ def test_a_detour_shifts_the_feet_towards_swept_ground_only() -> None:
             if text.startswith("detour"):
                 offset = float(text.split("detour ")[1].split(" m")[0])
                 assert np.sign(offset) == swept_side, (swept_side, zone_side, text)
+
+
+def test_a_robot_a_replan_did_not_free_backs_out_first_and_gives_up_ahead_of_where_it_was():
+    # The 10 m × 10 m survey, seed 0: five re-plans from one spot, each a plan whose first
+    # step the gait could not take from that stance; the robot stood there 60 s, then waited
+    # for its operator. After one re-plan from here it now backs out over its own track first.
+    mis, lane, s = on_first_lane()
+    h = np.array([np.cos(s.heading), np.sin(s.heading)])
+    for u in np.arange(0.0, 2.01, 0.05):
+        p = np.asarray(s.start) + u * h
+        mis.step(float(p[0]), float(p[1]), s.heading, 0.1)
+    x, y = (float(v) for v in np.asarray(s.start) + 2.0 * h)
+    texts = [mis.recover(x, y, [], ROBOT, swept_below(y)) for _ in range(5)]
+    first_back = next(i for i, t in enumerate(texts) if t and t.startswith("backed out"))
+    assert first_back == TrackedMission.MAX_TRIES_HERE + 1, texts
+    assert texts[first_back - 1].startswith("re-planned"), texts
+    given = [t for t in texts[first_back:] if t and "gave up the ground within" in t]
+    assert given, texts
+    cx, cy = (float(v) for v in given[0].split(" of (")[1].split(")")[0].split(", "))
+    # The ground given up lies ahead of where it was stuck, not of where it backed out to.
+    r = float(given[0].split("within ")[1].split(" m")[0])
+    ahead = (cx - x) * h[0] + (cy - y) * h[1]
+    assert ahead == pytest.approx(TrackedMission.BLOCKED_AHEAD_M + r
+                                  - TrackedMission.BLOCKED_RADIUS_M, abs=0.01)
+
+
+def test_a_coverage_mission_keeps_its_field_and_margin_across_a_restart() -> None:
+    import json
+
+    from robot_server.missions import mission_from_record
+    from robot_server.planning.coverage import CoverageParams, plan_coverage
+
+    nogo = [(2.0, 2.0), (3.0, 2.0), (3.0, 3.0), (2.0, 3.0)]
+    req = m.MissionLoadRequest(mission=m.CoverageMission(
+        field=FIELD, swath_m=0.75, angle_deg=90.0, obstacles=[nogo], headland_m=0.5),
+        speed_mps=0.05, mission_id="c2")
+    mis = load_mission(req, (0.5, 0.5))
+    # What the station previewed with the same inputs is what the robot walks.
+    preview = plan_coverage(FIELD, CoverageParams(swath_m=0.75, angle_deg=90.0,
+                                                  headland_m=0.5), obstacles=[nogo],
+                            start=(0.5, 0.5))
+    assert mis.path.segments == preview.segments
+    back = mission_from_record(json.loads(json.dumps(mis.record())))
+    assert back.area == mis.area and back.obstacles == mis.obstacles
+    assert back.coverage == mis.coverage and back.coverage.headland_m == 0.5
+    assert back.path.segments == mis.path.segments

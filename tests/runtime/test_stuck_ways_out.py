@@ -127,3 +127,24 @@ def test_a_coverage_mission_that_gave_up_is_freed_by_a_replan_from_here():
                    and r.command.speed > 0, 120.0, "moving again")
     assert r.safety.reason is Reason.NONE
     assert set(ids) <= {z.id for z in run.loop.terrain.zones}
+
+
+def test_a_robot_waiting_beside_provisional_zones_goes_on_once_they_are_withdrawn():
+    # The merger's provisional zones (an object not located yet: no alarm id) are large;
+    # the final zone that replaces them is smaller. A robot that waits for its operator
+    # beside them goes on by itself once one is withdrawn (the 1.5 m strip, seed 13).
+    run = prepare(parse_scenario(scenario({"type": "path", "points": [[0.6, 0.0], [4.5, 0.0]]})))
+    ids = wall(run)
+    provisional = []
+    for z in run.loop.terrain.remove_zones(ids=ids):
+        provisional.append(run.loop.terrain.add_forbidden(z.x, z.y, z.radius, z.safety_radius,
+                                                          source="alarm").id)
+    rec, events = stuck_waiting(run)
+    assert rec.safety.state is SafetyState.STUCK
+    # Still waiting while nothing changes.
+    for _ in range(20):
+        assert run.loop.step().safety.state is SafetyState.STUCK
+    run.loop.terrain.remove_zones(ids=provisional)  # as the merger withdraws them
+    r = tick_until(run, lambda r: r.safety.state is SafetyState.MISSION, 1.0, "resumed")
+    assert any("withdrawn: resuming" in e.text for e in r.events)
+    tick_until(run, lambda r: r.frame.truth.x > WALL_X + 1.2, 300.0, "walking past the wall")
