@@ -510,8 +510,10 @@ class CoverageMission(
     """Cover a field: ``field`` polygon [[x, y], …] [m] (≥ 3 vertices) swept in parallel
     passes ``swath_m`` [m] apart (the detector's swath); ``angle_deg`` pass direction [deg,
     counter-clockwise from east] (None = the planner picks the shortest path); ``obstacles``
-    polygons the body must avoid. Planned by ``robot_server.planning.coverage.plan_coverage``
-    from the robot's position."""
+    polygons the body must avoid; ``headland_m`` [m] the clearance between the body track
+    and the field's edge (None: the planner's default; ``CoverageParams.headland_m``).
+    Planned by ``robot_server.planning.coverage.plan_coverage`` from the robot's position; the
+    robot knows the field, so it can re-plan the rest around alarms and report remnants."""
 
     field: Annotated[list[Point2], msgspec.Meta(min_length=3, max_length=MAX_POLYGON_VERTICES)]
     swath_m: Annotated[float, msgspec.Meta(gt=0.05, le=10.0)] = 0.75
@@ -519,6 +521,7 @@ class CoverageMission(
     obstacles: Annotated[list[Annotated[list[Point2], msgspec.Meta(
         min_length=3, max_length=MAX_POLYGON_VERTICES)]], msgspec.Meta(
             max_length=MAX_OBSTACLES)] = []
+    headland_m: Annotated[float, msgspec.Meta(ge=0.0, le=5.0)] | None = None
 
 
 class OpenLoopMission(

@@ -77,7 +77,8 @@ def operator_actions(state: str, reason: str, blocking: list[str] | tuple[str, .
              or bool(blocking))
     if stuck:
         out = ["Resume (Mission tab) once the way is clear",
-               "re-plan from here: Preview path plans from the robot's position",
+               "re-plan from here: Re-plan from here (Mission tab) plans the rest of the "
+               "field around the blocking zones, then Resume",
                "drive it out by hand: Take control, then Hold to drive (Drive tab)"]
         if blocking:
             out.insert(2, "release a blocking zone by marking its alarm false (Alarms tab): "

@@ -1,8 +1,11 @@
 """Mission panel: plan a coverage path over this console's field, preview it, send it, run it.
 
 The preview is planned here with the robot's own planner (``robot_server.planning``, a pure
-library) and sent as a ``PathMission`` of exactly the previewed points, so the robot follows
-what the operator saw (margin and angle included), sweeping and transit segments alike.
+library) and sent as a ``CoverageMission`` with exactly the previewed parameters (field,
+no-go areas, swath, margin and the angle the preview chose), which the robot plans the same
+way from where it stands: it follows what the operator saw, sweeping and transit segments
+alike, and, knowing its field, re-plans the rest around alarms and reports remnants
+(issue 13; a ``PathMission`` of the points could do neither).
 
 Inputs are checked against ``operator_ui.bounds`` (refused next to the input, never
 clamped); any change of an input or of the field makes the previewed plan stale: it is
@@ -19,6 +22,7 @@ import math
 import secrets
 from typing import TYPE_CHECKING
 
+import msgspec
 import numpy as np
 import viser
 
@@ -59,16 +63,6 @@ def split_by_kind(path: CoveragePath) -> tuple[list[np.ndarray], list[np.ndarray
     if run:
         (sweep if kind is SegmentKind.SWEEP else transit).append(np.array(run))
     return sweep, transit
-
-
-def path_points(path: CoveragePath, tol: float = 1e-6) -> list[tuple[float, float]]:
-    """The path's vertices [m] without consecutive repeats closer than ``tol`` [m] (the
-    protocol refuses a zero-length segment)."""
-    out: list[tuple[float, float]] = []
-    for x, y in path.points:
-        if not out or math.hypot(x - out[-1][0], y - out[-1][1]) >= tol:
-            out.append((float(x), float(y)))
-    return out
 
 
 def format_duration(seconds: float) -> str:
@@ -113,6 +107,14 @@ def refix_offered(state: m.RobotState | None) -> bool:
             and state.safety.reason == "localization_integrity")
 
 
+def replan_offered(state: m.RobotState | None) -> bool:
+    """Whether to offer *Re-plan from here*: the robot is stuck on a coverage mission (only
+    a mission that knows its field can be re-planned, ``mission.replan``)."""
+    return (state is not None and state.mission is not None
+            and state.mission.kind == "coverage" and not state.mission.done
+            and state.safety.state == "stuck")
+
+
 class MissionPanel:
     def __init__(self, console: Console) -> None:
         self.console = console
@@ -144,6 +146,11 @@ class MissionPanel:
             hint="The robot stopped because its DGPS fix disagrees with dead reckoning. "
                  "Check its position first (by eye, a survey mark): the next fix then "
                  "re-initialises the position and the mission goes on")
+        self.replan_btn = gui.add_button(
+            "Re-plan from here", color="orange", icon=viser.Icon.ROUTE, visible=False,
+            hint="The robot is stuck: it plans the rest of its field from where it stands, "
+                 "around the zones that block it (left as remnants if need be); Resume then "
+                 "goes on")
         self.progress = gui.add_progress_bar(0.0, color="green")
         self.eta = gui.add_html("")
         self.plan: CoveragePath | None = None
@@ -170,6 +177,10 @@ class MissionPanel:
         @self.refix_btn.on_click
         def _(_: viser.GuiEvent) -> None:
             self.accept_refix()
+
+        @self.replan_btn.on_click
+        def _(_: viser.GuiEvent) -> None:
+            self.replan()
 
         @bg.on_click
         def _(ev: viser.GuiEvent) -> None:
@@ -277,9 +288,15 @@ class MissionPanel:
         rid = c.selected
         plan = self.plan
         mission_id = f"m-{secrets.token_hex(4)}"
+        boundary, nogo = c.fields.current_geometry()
         try:
             req = m.MissionLoadRequest(
-                mission=m.PathMission(points=path_points(plan)),
+                mission=m.CoverageMission(
+                    field=[(float(x), float(y)) for x, y in boundary],
+                    swath_m=float(self.swath.value),
+                    angle_deg=math.degrees(plan.angle),
+                    obstacles=[[(float(x), float(y)) for x, y in o] for o in nogo],
+                    headland_m=float(self.margin.value)),
                 speed_mps=float(self.speed.value), mission_id=mission_id,
                 station=self.station.station_id,
             )
@@ -299,8 +316,6 @@ class MissionPanel:
             return False
         self.mission_id = mission_id
         c.say("ok", f"Mission {mission_id} loaded on {rid} ({rep.length_m:.1f} m).")
-
-        boundary, nogo = c.fields.current_geometry()
         sweep, transit = split_by_kind(plan)
         self.station.set_mission(rid, RobotMission(
             mission_id, c.fields.field_name, boundary, nogo, sweep, transit,
@@ -311,25 +326,36 @@ class MissionPanel:
         c = self.console
         try:
             c.fields.record_mission(
-                mission_id, c.selected or "", "path",
+                mission_id, c.selected or "", "coverage",
                 {"swath_m": float(self.swath.value), "margin_m": float(self.margin.value),
                  "angle_deg": math.degrees(plan.angle), "speed_mps": float(self.speed.value),
                  "length_m": plan.length})
         except Exception as e:  # noqa: BLE001 - the mission runs even if the log fails
             c.say("warn", f"Mission not recorded in the database: {e}")
 
+    def _ask(self, action: str, verb: str, req: msgspec.Struct, *, control: bool = True
+             ) -> m.Reply | None:
+        """Call ``verb`` with ``req`` on the selected robot (first checking this console
+        holds its control when ``control``); its reply when ok, else None with the failure
+        said in this console as "``action`` failed / refused: …"."""
+        c = self.console
+        if control and not c.require_control(action):
+            return None
+        try:
+            rep = self.station.call(c.selected, verb, req)
+        except LinkError as e:
+            c.say("error", f"{action} failed: {e}")
+            return None
+        if not rep.ok:
+            c.say("error", f"{action} refused: {rep.error.message if rep.error else '?'}")
+            return None
+        return rep
+
     def control(self, verb: str) -> bool:
         c = self.console
-        if verb != "mission.pause" and not c.require_control(verb):
-            return False
-        try:
-            rep = self.station.call(c.selected, verb,
-                                    m.MissionControlRequest(station=self.station.station_id))
-        except LinkError as e:
-            c.say("error", f"{verb} failed: {e}")
-            return False
-        if not rep.ok:
-            c.say("error", f"{verb} refused: {rep.error.message if rep.error else '?'}")
+        rep = self._ask(verb, verb, m.MissionControlRequest(station=self.station.station_id),
+                        control=verb != "mission.pause")
+        if rep is None:
             return False
         self.station.apply_status(c.selected, rep)
         c.say("ok", f"{verb} sent to {c.selected}.")
@@ -339,19 +365,23 @@ class MissionPanel:
         """``localization.accept_refix`` on the selected robot (needs this console's
         control, like Resume)."""
         c = self.console
-        if not c.require_control("Accept re-fix"):
-            return False
-        try:
-            rep = self.station.call(c.selected, "localization.accept_refix",
-                                    m.AcceptRefixRequest(station=self.station.station_id))
-        except LinkError as e:
-            c.say("error", f"Accept re-fix failed: {e}")
-            return False
-        if not rep.ok:
-            c.say("error", f"Accept re-fix refused: {rep.error.message if rep.error else '?'}")
+        if self._ask("Accept re-fix", "localization.accept_refix",
+                     m.AcceptRefixRequest(station=self.station.station_id)) is None:
             return False
         c.say("ok", f"Re-fix accepted on {c.selected}: the next DGPS fix re-initialises its "
                     "position; the mission goes on by itself.")
+        return True
+
+    def replan(self) -> bool:
+        """``mission.replan`` on the selected robot: the rest of its coverage mission planned
+        from where it stands, around the zones that block it (needs this console's control,
+        like Resume, which then sets it going)."""
+        c = self.console
+        rep = self._ask("Re-plan from here", "mission.replan",
+                        m.MissionControlRequest(station=self.station.station_id))
+        if rep is None:
+            return False
+        c.say("ok", f"{c.selected} {rep.text}. Resume to go on.")
         return True
 
     # ------------------------------------------------------------------ refresh
@@ -362,6 +392,9 @@ class MissionPanel:
         offer = refix_offered(view.state if view is not None else None)
         if force or offer != self.refix_btn.visible:
             self.refix_btn.visible = offer
+        offer = replan_offered(view.state if view is not None else None)
+        if force or offer != self.replan_btn.visible:
+            self.replan_btn.visible = offer
         if view is None or view.state is None or view.state.mission is None:
             if self._last_eta:
                 self.eta.content = self._last_eta = ""

@@ -344,6 +344,23 @@ def test_banner_offers_what_to_do_when_stuck_and_escapes_operator_text() -> None
     assert "<img" not in html_ and "&lt;img src=x&gt;" in html_ and "r&lt;b&gt;" in html_
 
 
+def test_replan_is_offered_to_a_robot_stuck_on_a_coverage_mission_only() -> None:
+    import msgspec
+
+    from operator_ui.panels.mission import replan_offered
+    from protocol import messages as pm
+
+    def with_mission(st, kind: str, done: bool = False):
+        return msgspec.structs.replace(st, mission=pm.MissionProgress(
+            mission_id="m-1", kind=kind, segment=3, segments=9, progress=0.3, done=done))
+
+    assert replan_offered(with_mission(_state("stuck", "no_valid_foothold"), "coverage"))
+    assert not replan_offered(with_mission(_state("stuck", "no_valid_foothold"), "path"))
+    assert not replan_offered(with_mission(_state("mission"), "coverage"))
+    assert not replan_offered(with_mission(_state("stuck"), "coverage", done=True))
+    assert not replan_offered(_state("stuck")) and not replan_offered(None)
+
+
 def test_eta_line_is_paused_and_grey_while_the_robot_stops() -> None:
     from operator_ui.panels.mission import eta_html, parse_duration
     from protocol import messages as pm
