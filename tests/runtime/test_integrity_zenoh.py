@@ -38,7 +38,10 @@ def test_a_misfix_stops_the_mission_and_an_accepted_refix_resumes_it(robot, tmp_
         c = station.robot(r.rid, timeout_s=20)
         log = StateLog(c)
         wait_ready(c, r)
-        x, y = log.wait(lambda st: st.tick > 0, 10, "telemetry").pose.x, 0.5
+        # A mission starts only under a live station's lease: the robot counts this one once
+        # its first heartbeat arrives (on a loaded machine after the first states).
+        x, y = log.wait(lambda st: st.tick > 0 and st.safety.stations > 0, 10,
+                        "telemetry from a robot that counts this station").pose.x, 0.5
         load = c.call("mission.load", m.MissionLoadRequest(
             mission=m.PathMission(points=[(x, y), (x + 5.0, y)]), speed_mps=0.05,
             mission_id="walk"))

@@ -287,6 +287,13 @@ def fill(page: object, label: str, value: str) -> None:
     # per action while SwiftShader renders the 3D scene at a few frames per second.
     box.fill(value, force=True)  # type: ignore[attr-defined]
     box.press("Enter")  # type: ignore[attr-defined]
+    # viser's page sends every input's updates through one sender throttled to one message
+    # per 50 ms that keeps only the latest: a value typed inside another's window and
+    # followed by a third within it never leaves the page (X / lat stayed 0 with Y / lon
+    # typed next; the country of a new field was lost). A 60 ms timer in the page fires
+    # after the throttle's own (timers run in deadline order however loaded the machine),
+    # so this value has been sent before the next action.
+    page.evaluate("() => new Promise((r) => setTimeout(r, 60))")  # type: ignore[attr-defined]
 
 
 def choose(page: object, label: str, option: str) -> None:

@@ -108,12 +108,8 @@ def test_bad_inputs_are_refused_next_to_the_input(console_page, tmp_path: Path) 
     from .conftest import choose
 
     choose(page, "Coordinates", "lat, lon [deg]")
-    # Each value reaches the station before the next is typed (typed in the same instant,
-    # the first number input's value was sometimes never sent: the field stayed 0).
     fill(page, "X / lat", f"{lon:.7f}")  # longitude typed first: swapped
-    wait_for(lambda: abs(con.fields.vx.value - lon) < 1e-3, 10, "X / lat sent")
     fill(page, "Y / lon", f"{lat:.7f}")
-    wait_for(lambda: abs(con.fields.vy.value - lat) < 1e-3, 10, "Y / lon sent")
     page.get_by_role("button", name="Add vertex").click()
     page.get_by_text("type latitude first").wait_for()
     assert len(con.fields.draft.boundary) == 4
