@@ -265,7 +265,8 @@ class TrackedMission(Mission):
         if self.area is None:
             return None
         ahead = max(0, tries - self.MAX_TRIES_HERE - self.MAX_REPLANS_HERE + 1)
-        if tries > self.MAX_TRIES_HERE:
+        backed_out = tries > self.MAX_TRIES_HERE
+        if backed_out:
             # A plan from here has not freed it (the gait cannot take the plan's first step
             # from this stance: seed 0 of the 10 m survey stood 60 s at one spot through
             # five re-plans): back out over its own track first, then re-plan from there.
@@ -273,7 +274,9 @@ class TrackedMission(Mission):
             if text is not None:
                 return text
         text = self._replan(x, y, zones, swept, give_up=ahead, heading=heading)
-        return text if text is not None else self._retreat(x, y, zones, swept, heading)
+        if text is None and not (backed_out and ahead == 0):  # (that one failed just now)
+            text = self._retreat(x, y, zones, swept, heading)
+        return text
 
     RETREAT_M = (0.5, 1.0, 1.5, 2.5)
     """[m] how far back along its own walked (swept) path a robot the planner sees hemmed

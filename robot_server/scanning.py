@@ -537,7 +537,7 @@ def walks_on_swept_ground(command: GaitCommand, pose: BodyPose, robot: SILO6,
     pts = np.vstack(legs)
     c, s = np.cos(pose.yaw), np.sin(pose.yaw)
     for f in np.linspace(0.0, 1.0, 4):
-        if command.mode is GaitMode.SPIN or command.speed <= 1e-9:
+        if spinning:
             dyaw = np.sign(command.yaw_rate) * f * distance_m / 0.6
             cy, sy = np.cos(pose.yaw + dyaw), np.sin(pose.yaw + dyaw)
             ox, oy = pose.x, pose.y
