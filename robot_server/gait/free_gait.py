@@ -58,6 +58,12 @@ _Z_MARGIN = 1e-3
 _PRESS = 2e-3
 """[m] how far below its measured touchdown point a landed foot stays commanded."""
 
+_HOVER_TICKS = 3
+"""Ticks a supporting foot's contact sensor must read nothing, in a row, before the gait
+believes it hovers (``FreeGait.step``: it is pressed down before the other tripod lifts).
+A single tick's dropout is a flickering sensor (MuJoCo's contacts on rough ground), not a
+foot in the air."""
+
 
 @dataclass
 class _Transfer:
@@ -137,6 +143,10 @@ class FreeGait:
                 raise ValueError(f"feet_body must be a finite (6, 3) array, got {f.shape}")
             self._feet = f.copy()
         self._phase = [LegPhase.SUPPORT] * 6
+        self._hover = np.zeros(6, int)
+        """Ticks in a row each supporting foot's contact sensor has read nothing."""
+        self._pressed = np.zeros(6)
+        """[m] how far each foot has been pressed down since it last landed."""
         self._tr: _Transfer | None = None
         self._last_choice: FootholdChoice | None = None
         self._hip_band: tuple[float, float] | None = None
@@ -178,12 +188,16 @@ class FreeGait:
                     self._phase[leg] = LegPhase.SUPPORT
         else:
             just_landed = False
+        in_support = np.array([ph == LegPhase.SUPPORT for ph in self._phase])
+        self._hover = np.where(in_support & ~contact, self._hover + 1, 0)
         # 2. lift-off planner, both tripods supporting. Not on the tick the last foot came
         # down: the feet that just touched must take load before the other tripod goes.
         if tr is None and moving and not just_landed:
             last = self.transfers_started[-1][1] if self.transfers_started else None
             dec = plan_lift(feet, self._lo, self._hi, v_cmd, w_cmd, spin, p, last)
-            if dec.tripod is not None:
+            if dec.tripod is not None and self._press_hovering(1 - dec.tripod, events):
+                pass  # the tripod that stays presses its hovering feet down first
+            elif dec.tripod is not None:
                 self._lift(dec.tripod, sensed)
                 self._hip_band = self._reach_band(sensed.pose)
                 tr = self._tr
@@ -309,6 +323,30 @@ class FreeGait:
             self._bounds_cache[key] = b
         return b
 
+    def _press_hovering(self, staying: int, events: list[str]) -> bool:
+        """Press down by ``_PRESS`` each foot of tripod ``staying`` whose contact has read
+        nothing for ``_HOVER_TICKS`` ticks (up to H_3/2 since it landed); True if one was.
+
+        The height and levelling control moves the supporting feet in the body frame; where
+        the ground under a foot is lower than the body model has it, the foot ends a few
+        millimetres above the ground, and the body rests on the others. If the other tripod
+        lifted then, the robot would stand on two feet and slide (the 6 m × 5 m survey with
+        mines where they hurt, seed 1: 6 cm in 0.6 s, unseen by the leg odometry, which
+        trusts the gait's support set). The lift waits until the tripod that stays stands on
+        all three feet (a real leg's contact switch, thesis 3.6.3)."""
+        assert self._feet is not None
+        limit = 0.5 * self.params.max_descent
+        legs = [leg for leg in TRIPODS[staying]
+                if self._hover[leg] >= _HOVER_TICKS and self._pressed[leg] < limit - 1e-12]
+        first = [leg for leg in legs if self._pressed[leg] == 0.0]
+        for leg in legs:
+            self._feet[leg, 2] -= _PRESS
+            self._pressed[leg] += _PRESS
+        if first:
+            events.append("support foot " + ", ".join(LEG_NAMES[leg] for leg in first)
+                          + " reads no contact: pressed down before the other tripod lifts")
+        return bool(legs)
+
     def _lift(self, tripod: int, sensed: SensedState) -> None:
         legs = TRIPODS[tripod]
         t = sensed.t
@@ -318,6 +356,7 @@ class FreeGait:
         tr.liftoff_world = sensed.pose.to_world(self._feet[list(legs)])
         tr.lift_z = np.minimum(z + self.params.lift_height,
                                self._z_hi[list(legs)] - _Z_MARGIN)
+        self._pressed[list(legs)] = 0.0
         self._tr = tr
         for leg in legs:
             self._phase[leg] = LegPhase.LIFT

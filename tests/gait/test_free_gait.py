@@ -20,7 +20,7 @@ from robot_server.gait import (
     StopReason,
     TerrainMap,
 )
-from robot_server.model import SILO6
+from robot_server.model import LEG_NAMES, SILO6, TRIPODS
 from robot_server.port import BodyPose
 
 ROBOT = SILO6()
@@ -108,3 +108,60 @@ def test_failed_touchdown_declares_a_zone_and_lands_elsewhere() -> None:
     for o in outs:
         assert np.isfinite(o.feet_body).all()
         assert o.stability_margin > params.me_min
+
+
+def _lift_off(dip: tuple[int, float] | None, flicker: int | None = None,
+              speed: float = 0.05, dt: float = 0.1) -> tuple[int, int, list, np.ndarray]:
+    """(tick of the first lift-off, tripod, events, feet at lift-off) walking on flat ground
+    at z = 0 with scripted contacts; ``dip`` (leg, depth [m]): the ground under that leg is
+    ``depth`` lower (its foot, put down at z = 0, hovers); ``flicker``: on that tick every
+    contact reads nothing (a sensor dropout). The robot stands for the first 5 ticks."""
+    gait = FreeGait(ROBOT, GaitParams(), TerrainMap())
+    pose = BodyPose(0.0, 0.0, ROBOT.standing_height)
+    feet = ROBOT.nominal_feet()
+    events: list = []
+    for n in range(200):
+        world = pose.to_world(feet)
+        ground = np.zeros(6)
+        if dip is not None:
+            ground[dip[0]] = -dip[1]
+        contact = world[:, 2] <= ground + 1e-9
+        if flicker is not None and n == flicker:
+            contact[:] = False
+        cmd = GaitCommand(speed=speed if n >= 5 else 0.0)
+        out = gait.step(cmd, sensed(n * dt, feet, pose, contact), dt)
+        events += list(out.events)
+        if any(p != LegPhase.SUPPORT for p in out.phases):
+            return n, gait.transfers_started[0][1], events, feet
+        v = out.body_velocity  # the body moves as the gait asks (height and levelling too)
+        pose = BodyPose(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.z + v[2] * dt,
+                        pose.roll + v[3] * dt, pose.pitch + v[4] * dt)
+        feet = out.feet_body
+    raise AssertionError("no lift-off in 20 s")
+
+
+def test_the_tripod_that_stays_presses_a_hovering_foot_down_before_the_other_lifts() -> None:
+    # On flat ground the first tripod lifts as soon as the body is asked to walk (tick 5);
+    # the other one then stands alone.
+    n0, tripod, _, _ = _lift_off(None)
+    assert n0 == 5
+
+    leg = TRIPODS[1 - tripod][0]
+    # Under one of its feet the ground is 5 mm lower: that foot hovers, and lifting the other
+    # tripod would leave the robot on two feet. After _HOVER_TICKS = 3 ticks of no contact
+    # the foot is pressed 2 mm per tick (3 presses: 6 mm ≥ 5 mm), then the lift goes.
+    n, tripod_d, events, feet = _lift_off((leg, 0.005))
+    assert tripod_d == tripod
+    assert n == n0 + 3
+    # (the height control moves the body meanwhile: within 0.5 mm of the 6 mm pressed)
+    assert feet[leg, 2] == pytest.approx(ROBOT.nominal_feet()[leg, 2] - 0.006, abs=5e-4)
+    assert any(e.startswith(f"support foot {LEG_NAMES[leg]} reads no contact") for e in events)
+    # A single tick's dropout of every sensor is a flicker, not a hovering foot: no delay.
+    assert _lift_off(None, flicker=n0)[0] == n0
+    # A foot over a hole deeper than H_3/2 (0.045 m) is pressed at most that far, then the
+    # lift goes anyway (the support set then has two feet: the stability gate decides).
+    n_hole, _, _, feet = _lift_off((leg, 0.2))
+    # 23 presses (2 mm each, the last reaching 0.046 m); the height control raised the body
+    # 3–4 mm meanwhile.
+    assert n_hole == n0 + 23
+    assert -0.046 <= feet[leg, 2] - ROBOT.nominal_feet()[leg, 2] < -0.04

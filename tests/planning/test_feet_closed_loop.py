@@ -56,24 +56,22 @@ L_FIELD = [[0, 0], [8, 0], [8, 3], [4, 3], [4, 6], [0, 6]]
 @pytest.mark.timeout(3600)
 @pytest.mark.parametrize(("field", "seed"), [
     (RECT_FIELD, 0),
-    pytest.param(RECT_FIELD, 1, marks=pytest.mark.xfail(strict=False, reason=(
-        "12-24: stopped for good at 49 s (5 % swept): held 20 s at the stability floor by "
-        "a spin near the field's corner; after the re-plan the true body slid 6 cm in "
-        "0.6 s that the leg odometry did not see, the DGPS then disagreed with dead "
-        "reckoning and the robot waits for an operator's re-fix (localization_integrity), "
-        "which a run has none of"))),
+    (RECT_FIELD, 1),  # 12-24: stopped for good at 49 s before the gait pressed hovering feet
     *((RECT_FIELD, s) for s in range(2, 7)),
     *((L_FIELD, s) for s in range(6)),
 ])
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
 def test_mines_beside_lanes_at_lane_ends_and_in_turns_end_in_detours_or_remnants(
-        tmp_path: Path, field: list, seed: int) -> None:
+        tmp_path: Path, field: list, seed: int, backend: str) -> None:
     """Issue 13's acceptance with mines where they hurt (``survey_fields.hurting_scenario``):
     the survey ends ``mission_complete`` — around each alarm by a detour, a re-plan or a
     remnant — never with a foot on a mine or on unswept ground, remnants ≤ 3 % of the field
-    and the rest swept."""
+    and the rest swept; on the kinematic backend and on MuJoCo (docs/coverage.md has both
+    tables)."""
     from survey_fields import hurting_scenario
 
     sc, _ = hurting_scenario(field, 0.75, seed)
+    sc["backend"] = backend
     s = run_scenario(parse_scenario(sc), tmp_path / "run", progress=False, plots=False)
     assert s["end_reason"] == "mission_complete", (s["end_reason"], s["stop_reasons"])
     assert s["touchdowns_outside_swept"] == 0 and s["mine_touchdowns"] == 0
