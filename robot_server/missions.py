@@ -223,8 +223,6 @@ class TrackedMission(Mission):
     HERE_M = 0.3
     MAX_REPLANS_HERE = 2
     """Re-plans around the zones from one place before the ground ahead is given up."""
-    MAX_RECOVERIES_HERE = 6
-    """Recoveries from one place before the robot waits for its operator."""
     BLOCKED_AHEAD_M = 0.8
     BLOCKED_RADIUS_M = 0.5
     """[m] the ground given up when re-planning around the zones did not free the robot: a
@@ -242,8 +240,8 @@ class TrackedMission(Mission):
            (they become no-go), ``MAX_REPLANS_HERE`` times;
         3. then it also gives up the ground ahead (``BLOCKED_RADIUS_M`` disc
            ``BLOCKED_AHEAD_M`` ahead: a remnant), growing it each time;
-        4. a path mission, or after ``MAX_RECOVERIES_HERE``, None: nothing left to try, the
-           robot waits for its operator.
+        4. a path mission, or after ``TrackingParams.own_recoveries`` from here, None:
+           nothing left to try, the robot waits for its operator.
         """
         assert self.path is not None and self.tracker is not None
         segs = self.path.segments
@@ -256,7 +254,7 @@ class TrackedMission(Mission):
         # not go (the ground given up must lie ahead on the first way, not wander).
         heading = here[0][2] if here else seg.heading
         self._recoveries.append((x, y, heading))
-        if tries >= self.MAX_RECOVERIES_HERE:
+        if tries >= self.tracker.params.own_recoveries:
             return None
         if tries < self.MAX_TRIES_HERE and seg.kind is not SegmentKind.TRANSIT:
             text = self._detour(i, x, y, zones, robot, swept)

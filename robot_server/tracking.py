@@ -92,6 +92,10 @@ class TrackingParams:
       crab law (7.5) takes over.
     - ``recovery_approach`` [rad] in (0, π/2]: |β| of that walk; π/2 walks straight sideways
       (no advance along the swath, so not sweeping time), less also advances (sweeping).
+    - ``own_recoveries`` (>= 0): beyond the thesis, the ways on a stuck robot tries by itself
+      from one place (a detour, a re-plan, backing out, giving up ground:
+      ``missions.TrackedMission.recover``) before it waits for its operator; 0: it waits at
+      once (an operator who wants to decide each time, or a test of the ways out).
     """
 
     speed: Annotated[float, Meta(gt=0.0, description=
@@ -124,6 +128,9 @@ class TrackingParams:
                                "that walk ends below it, in (0, recovery_enter_m) [m]")] = 0.003
     recovery_approach: Annotated[float, Meta(gt=0.0, le=_HALF_PI, description=
                                  "|β| of that walk [rad]")] = math.pi / 2
+    own_recoveries: Annotated[int, Meta(ge=0, le=100, description=
+                              "ways on a stuck robot tries from one place before it waits "
+                              "for its operator; 0 = wait at once")] = 6
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad parameter (bounds: ``config.check``)."""

@@ -16,6 +16,7 @@ HEAVY_FIRST = (
     "ui/test_browser_station.py", "multihost/test_multihost.py", "faults/test_faults.py",
     "localization/test_integrity_acceptance.py", "planning/test_feet_closed_loop.py",
     "gait/test_closed_loop.py", "runtime/test_stuck_ways_out.py", "faults/test_soak_short.py",
+    "ui/test_browser_stuck.py",
 )
 """The files that take longest (``--durations``; minutes on a 2-core machine), started first:
 ``./test.sh`` hands whole files to its two workers in collection order, and a long file

@@ -50,6 +50,9 @@ REASON_TEXT = {
 }
 """Operator-facing text of the robot's stop reasons (``robot_server.safety.Reason``)."""
 
+BLOCKING_NAMED = 6
+"""Blocking zones named in the banner (a robot beside a band of alarms lists dozens)."""
+
 HEADER_WIDTH_PX = 430
 HEADER_HEIGHT_PX = 250
 HEADER_TOP_PX = 12
@@ -76,14 +79,16 @@ def operator_actions(state: str, reason: str, blocking: list[str] | tuple[str, .
     stuck = (state == "stuck" or reason in ("stuck", "no_valid_foothold", "sweep_blocked")
              or bool(blocking))
     if stuck:
-        out = ["Resume (Mission tab) once the way is clear",
-               "re-plan from here: Re-plan from here (Mission tab) plans the rest of the "
-               "field around the blocking zones, then Resume",
-               "drive it out by hand: Take control, then Hold to drive (Drive tab)"]
+        # Short lines, the blocking zones first: the header shows ~200 px of the banner
+        # before it scrolls.
+        first = "Resume (Mission tab) once the way is clear"
         if blocking:
-            out.insert(2, "release a blocking zone by marking its alarm false (Alarms tab): "
-                          + ", ".join(blocking))
-        return out
+            first = ("release a blocking zone by marking its alarm false (Alarms tab), then "
+                     "Resume: " + ", ".join(blocking[:BLOCKING_NAMED])
+                     + (f" and {len(blocking) - BLOCKING_NAMED} more"
+                        if len(blocking) > BLOCKING_NAMED else ""))
+        return [first, "re-plan from here (Mission tab), then Resume",
+                "drive it out by hand: Take control, Hold to drive (Drive tab)"]
     if state == "stopped":
         if reason == "localization_integrity":
             return ["wait: it goes on by itself once the DGPS agrees with dead reckoning "
@@ -150,9 +155,9 @@ def safety_banner_html(rid: str | None, safety: m.SafetyInfo | None, link: str,
     else:
         bg = STATE_COLOURS.get(safety.state, "#444")
         title = f"{esc(rid)}: {esc(safety.state.upper())}"
+        if safety.position is not None:  # on the title line: the header's height is short
+            title += f" at ({safety.position[0]:.2f}, {safety.position[1]:.2f}) m"
         subs = [reason_text(safety.reason, safety.detail)]
-        if safety.position is not None:
-            subs.append(f"at ({safety.position[0]:.2f}, {safety.position[1]:.2f}) m")
         actions = operator_actions(safety.state, safety.reason, safety.blocking_zones)
         alarm = integrity.integrity_alarm if integrity is not None else None
         if alarm and alarm not in safety.detail:
@@ -178,12 +183,14 @@ class HeaderPanel:
         with self.panel.add_tab("Safety", viser.Icon.SHIELD):
             self.robot = gui.add_dropdown("Robot", ("(none)",),
                                           hint="This console's commands go to this robot only")
-            self.banner = gui.add_html(safety_banner_html(None, None, "offline", None, ""))
+            # E-STOP above the banner: however long the banner grows (a stuck robot's ways
+            # out and blocking zones), it cannot push E-STOP out of the header's view.
             self.estop_button = gui.add_button(
                 "E-STOP", color="red", icon=viser.Icon.HAND_STOP,
                 hint="Emergency stop of the selected robot (latched until reset); needs no "
                      "control",
             )
+            self.banner = gui.add_html(safety_banner_html(None, None, "offline", None, ""))
             self.take = gui.add_button("Take control", icon=viser.Icon.HAND_GRAB,
                                        hint="Only the console holding control may drive "
                                             "the robot or run its missions")

@@ -13,6 +13,7 @@ from protocol import messages as m
 from robot_server.missions import TrackedMission, load_mission
 from robot_server.model import SILO6
 from robot_server.planning.path import Segment
+from robot_server.tracking import TrackingParams
 
 FIELD = [(0.0, 0.0), (6.0, 0.0), (6.0, 5.0), (0.0, 5.0)]
 ROBOT = SILO6()
@@ -45,7 +46,7 @@ def test_recoveries_from_one_place_escalate_and_end() -> None:
     zones = [m.ForbiddenZone(x=x + 0.5, y=y + 0.3, radius=0.09, safety_radius=0.125,
                              source="alarm", id="z1", alarm_id="r-1")]
     texts, paths = [], []
-    for _ in range(TrackedMission.MAX_RECOVERIES_HERE + 1):
+    for _ in range(TrackingParams().own_recoveries + 1):
         text = mis.recover(x, y, zones, ROBOT, swept_below(y))
         texts.append(text)
         paths.append(None if text is None else mis.path)
@@ -76,7 +77,7 @@ def test_a_recovery_elsewhere_starts_again_with_a_detour_or_plain_replan() -> No
 def test_the_given_up_disc_lies_ahead_of_the_body() -> None:
     mis, lane, _ = on_first_lane()
     x, y = mis.path.segments[lane].start
-    for _ in range(TrackedMission.MAX_RECOVERIES_HERE):
+    for _ in range(TrackingParams().own_recoveries):
         seg = mis.path.segments[min(mis.segment, len(mis.path.segments) - 1)]
         text = mis.recover(x, y, [], ROBOT, swept_below(0.0))
         if text is None or "gave up" in text:

@@ -104,12 +104,14 @@ def test_a_path_mission_stuck_at_a_wall_is_driven_back_by_crab_180_and_freed_by_
 
 
 def test_a_coverage_mission_that_gave_up_is_freed_by_a_replan_from_here():
-    run = prepare(parse_scenario(scenario(
+    # Its own ways on off (``own_recoveries`` 0): the operator decides at once.
+    run = prepare(parse_scenario({**scenario(
         {"type": "coverage", "swath_m": 0.75},
-        field=[[0.0, -4.0], [4.0, -4.0], [4.0, 4.0], [0.0, 4.0]], start=(0.6, -3.4, 90.0))))
+        field=[[0.0, -4.0], [4.0, -4.0], [4.0, 4.0], [0.0, 4.0]], start=(0.6, -3.4, 90.0)),
+        "tracking": {"own_recoveries": 0}}))
     mis = run.loop.mission
     assert isinstance(mis, TrackedMission)
-    mis.MAX_RECOVERIES_HERE = 0  # its own ways on exhausted: the operator decides
+    assert mis.tracker.params.own_recoveries == 0
     # An alarm band appears ahead of the robot on its third lane (a field of 3.3 m lanes).
     lanes = [i for i, s in enumerate(mis.path.segments) if s.kind.value == "sweep"]
     third = lanes[2]

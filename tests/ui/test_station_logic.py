@@ -344,6 +344,24 @@ def test_banner_offers_what_to_do_when_stuck_and_escapes_operator_text() -> None
     assert "<img" not in html_ and "&lt;img src=x&gt;" in html_ and "r&lt;b&gt;" in html_
 
 
+def test_stuck_banner_is_short_names_six_blocking_zones_and_its_place_on_the_title() -> None:
+    # The header shows ~200 px of the banner before it scrolls (E-STOP sits above it): a
+    # robot beside a band of alarms named every zone near its feet, dozens of ids.
+    from operator_ui.panels.header import BLOCKING_NAMED, operator_actions, safety_banner_html
+    from protocol import messages as pm
+
+    ids = [f"silo6-1-{i}" for i in range(BLOCKING_NAMED + 3)]
+    acts = operator_actions("stuck", "no_valid_foothold", ids)
+    assert acts[0] == ("release a blocking zone by marking its alarm false (Alarms tab), then "
+                       "Resume: " + ", ".join(ids[:BLOCKING_NAMED]) + " and 3 more")
+    assert len(acts) == 3 and all(len(a) <= 64 for a in acts[1:])
+    assert operator_actions("stuck", "stuck")[0] == "Resume (Mission tab) once the way is clear"
+    html_ = safety_banner_html("r", pm.SafetyInfo(state="stuck", reason="no_valid_foothold",
+                                                  position=(1.234, 0.5), blocking_zones=ids),
+                               "online", 0.1, "control: you")
+    assert "r: STUCK at (1.23, 0.50) m<div" in html_ and ids[BLOCKING_NAMED] not in html_
+
+
 def test_replan_is_offered_to_a_robot_stuck_on_a_coverage_mission_only() -> None:
     import msgspec
 
