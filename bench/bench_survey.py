@@ -17,6 +17,10 @@ The kinematic backend's speed is measured first (a 60 s sim run) and printed wit
 expected wall time of each run; the 20 m × 20 m runs (3–4 h of simulated time each) run only
 with ``--big``.
 
+Beside each rate the bench prints its bound (``planning.survey.survey_rate_bound_m2_per_h``):
+the path walked at the commanded speed with every turn at the tracker's yaw-rate limit and no
+wait for the arm — no survey of that path at those limits is faster.
+
 Run: ``.venv/bin/python bench/bench_survey.py [--seeds 2] [--big]``; writes
 ``bench/results/bench_survey.json``.
 """
@@ -40,7 +44,12 @@ sys.path.insert(0, str(ROOT / "tests" / "planning"))
 
 from survey_fields import survey_scenario  # noqa: E402
 
-from robot_server.planning.survey import max_swath_m, mission_time  # noqa: E402
+from robot_server.planning.survey import (  # noqa: E402
+    max_swath_m,
+    mission_time,
+    survey_rate_bound_m2_per_h,
+)
+from robot_server.tracking import TrackingParams  # noqa: E402
 from sim.run import run_scenario  # noqa: E402
 from sim.scenario import parse_scenario  # noqa: E402
 
@@ -78,6 +87,8 @@ def run(side: float, swath: float, seed: int, out: Path, rtf: float) -> dict:
         "sim_time_s": s["sim_time_s"], "wall_s": round(wall, 1),
         "survey_rate_m2_per_h": s.get("survey_rate_m2_per_h"),
         "swept_field_fraction": s.get("swept_field_fraction"),
+        "rate_bound_m2_per_h": survey_rate_bound_m2_per_h(
+            path, side * side, SPEED, TrackingParams().max_yaw_rate),
         "eta_s": eta.total_s, "eta_error": eta.total_s / s["sim_time_s"] - 1.0,
         "eta_walk_s": eta.walk_s, "eta_spin_s": eta.spin_s, "eta_wait_s": eta.wait_s,
         "spins": eta.spins, "path_m": path.length,
@@ -112,7 +123,7 @@ def main() -> int:
         jobs += [(20.0, sw, s) for sw in (0.75, max_swath_m()) for s in range(a.big_seeds)]
     rows = [run(*j, out, rtf) for j in tqdm(jobs, desc="survey runs", unit="run")]
     print(f"\n{'field':>9} {'swath':>6} {'runs':>4} {'complete':>8} "
-          f"{'rate m²/h (mean ± sd, range)':>34} {'ETA err':>8} {'unswept td':>10} "
+          f"{'rate m²/h (mean ± sd, range)':>34} {'bound':>6} {'ETA err':>8} {'unswept td':>10} "
           f"{'mine td':>7}")
     for side in sorted({r["field_m"] for r in rows}):
         for sw in sorted({r["swath_m"] for r in rows}):
@@ -122,6 +133,7 @@ def main() -> int:
             done = [r for r in rs if r["end_reason"] == "mission_complete"]
             print(f"{side:>4.0f}×{side:<4.0f} {sw:>6.3f} {len(rs):>4} {len(done):>8} "
                   f"{_stats([r['survey_rate_m2_per_h'] for r in done]):>34} "
+                  f"{np.mean([r['rate_bound_m2_per_h'] for r in rs]):>6.1f} "
                   f"{np.mean([r['eta_error'] for r in done]) * 100 if done else 0:>7.1f}% "
                   f"{sum(r['touchdowns_outside_swept'] or 0 for r in rs):>10} "
                   f"{sum(r['mine_touchdowns'] or 0 for r in rs):>7}")

@@ -210,3 +210,25 @@ def mission_time_s(
     ``MissionProgress.eta_s`` (arguments as ``mission_time``)."""
     return mission_time(path, speed_mps, sweep=sweep, tracking=tracking, yaw=yaw,
                         segment=segment, along_m=along_m, swept_turns=swept_turns).total_s
+
+
+def survey_rate_bound_m2_per_h(path: CoveragePath, area_m2: float, speed_mps: float,
+                               max_yaw_rate: float) -> float:
+    """The fastest any survey of ``path`` can cover ``area_m2`` [m²], in m²/h: the body at
+    ``speed_mps`` [m/s] on every segment, with no wait for the arm, and every change of
+    heading between segments turned at ``max_yaw_rate`` [rad/s] from the first instant:
+    area / (length / v + Σ |Δψ| / ω_max). With the thesis's limits (0.05 m/s, and support
+    feet at 0.05 m/s 0.6 m from the centre: 0.08 rad/s) a 10 m × 10 m field at the 0.75 m
+    swath is bounded by 107 m²/h and a 20 m × 20 m one by 121 m²/h (bench/bench_survey.py):
+    a survey rate is judged against this bound, not only against the thesis's 135 m²/h
+    before turns."""
+    if not (math.isfinite(speed_mps) and speed_mps > 0 and math.isfinite(max_yaw_rate)
+            and max_yaw_rate > 0):
+        raise ValueError(f"speed_mps and max_yaw_rate must be > 0, got {speed_mps}, "
+                         f"{max_yaw_rate}")
+    if not (math.isfinite(area_m2) and area_m2 >= 0):
+        raise ValueError(f"area_m2: must be a finite value >= 0 m², got {area_m2}")
+    segs = [s for s in path.segments if s.length > 1e-9]
+    turn = sum(abs(math.remainder(b.heading - a.heading, 2 * math.pi))
+               for a, b in zip(segs, segs[1:], strict=False))
+    return area_m2 / (path.length / speed_mps + turn / max_yaw_rate) * 3600.0

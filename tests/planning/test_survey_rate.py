@@ -17,6 +17,7 @@ from robot_server.planning.survey import (
     mission_time,
     mission_time_s,
     spin_time_s,
+    survey_rate_bound_m2_per_h,
     sweep_speed_limit_mps,
 )
 from robot_server.scanning import ArmGeometry, SweepParams
@@ -134,3 +135,29 @@ def test_mission_time_of_a_two_lane_path_hand_worked() -> None:
         mission_time(path, 0.05, segment=7)
     with pytest.raises(ValueError, match="speed_mps"):
         mission_time(path, 0.0)
+
+
+def test_survey_rate_bound_is_the_walk_at_speed_and_the_turns_at_the_yaw_rate_limit() -> None:
+    # The two-lane path: 8.75 m at 0.05 m/s = 175 s and two 90° turns at 0.08 rad/s =
+    # π / 0.08 = 39.27 s, for 6 m² of swath (2 × 4 m × 0.75 m): 6 / 214.27 s = 100.8 m²/h.
+    path = CoveragePath((
+        Segment((0.0, 0.0), (4.0, 0.0), SegmentKind.SWEEP),
+        Segment((4.0, 0.0), (4.0, 0.75), SegmentKind.TRANSIT),
+        Segment((4.0, 0.75), (0.0, 0.75), SegmentKind.SWEEP),
+    ))
+    bound = survey_rate_bound_m2_per_h(path, 6.0, 0.05, 0.08)
+    assert bound == pytest.approx(6.0 / (175.0 + math.pi / 0.08) * 3600.0)
+    assert bound == pytest.approx(100.8, abs=0.05)
+    # No survey of the path is faster than the bound: the mission-time model (detection on
+    # or off) always takes longer.
+    assert 6.0 / mission_time_s(path, 0.05, yaw=0.0) * 3600.0 < bound
+    assert 6.0 / mission_time_s(path, 0.05, sweep=None, yaw=0.0) * 3600.0 < bound
+    # A 10 m × 10 m field at the default swath, planned as the bench plans it: 140 m of path
+    # and 28 turns (14 lanes) bound it by 107 m²/h, below issue 13's 120 m²/h target.
+    field = [(0, 0), (10, 0), (10, 10), (0, 10)]
+    big = plan_coverage(field, CoverageParams(swath_m=0.75), start=(0.5, 0.5))
+    assert survey_rate_bound_m2_per_h(big, 100.0, 0.05, 0.08) == pytest.approx(106.9, abs=0.5)
+    with pytest.raises(ValueError, match="speed_mps"):
+        survey_rate_bound_m2_per_h(path, 6.0, 0.0, 0.08)
+    with pytest.raises(ValueError, match="area_m2"):
+        survey_rate_bound_m2_per_h(path, float("nan"), 0.05, 0.08)
