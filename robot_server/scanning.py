@@ -494,6 +494,15 @@ def sweep_lead(
                      f"sweep rate {rate:.4f} m/s limits the body to {100 * factor:.0f} %")
 
 
+SPIN_MIN_SWEPT = 0.99
+"""Fraction of the spin disc's probe points (``walks_on_swept_ground``, 960 on a 0.57 m disc)
+that must be swept for a turn in place to go at the tracker's rate. All of them held the
+10 m survey's turns at the sweep's 0.053 rad/s instead of 0.08 for one unswept probe at the
+disc's rim (a 1 cm raster cell beside the lane just walked, after 1–2 cm of tracking error):
+a third of every lane-start spin. A few cells at the rim cannot hold a turn: the foothold
+search keeps each foot on swept ground anyway."""
+
+
 def walks_on_swept_ground(command: GaitCommand, pose: BodyPose, robot: SILO6,
                           swept: Callable[[np.ndarray], np.ndarray],
                           distance_m: float = 0.3, grid_m: float = 0.03,
@@ -514,16 +523,16 @@ def walks_on_swept_ground(command: GaitCommand, pose: BodyPose, robot: SILO6,
     ``swept`` answers for world points (..., 2).
 
     ``spin_radius_m`` [m]: for a turn in place, the ground its feet need is the disc of that
-    radius instead, all of it swept (``planning.footprint``: the gait spins with its feet
-    within 0.55 m of the centre; the planner turns only where that disc, plus its margin, is
-    swept)."""
+    radius instead, ``SPIN_MIN_SWEPT`` of it swept (``planning.footprint``: the gait spins
+    with its feet within 0.55 m of the centre; the planner turns only where that disc, plus
+    its margin, is swept)."""
     spinning = command.mode is GaitMode.SPIN or command.speed <= 1e-9
     if spinning and spin_radius_m is not None:
         rr, aa = np.meshgrid(np.arange(0.0, spin_radius_m + 1e-9, grid_m),
                              np.linspace(0.0, 2 * np.pi, 48, endpoint=False))
         disc = np.column_stack([pose.x + (rr * np.cos(aa)).ravel(),
                                 pose.y + (rr * np.sin(aa)).ravel()])
-        return bool(np.all(swept(disc)))
+        return bool(np.mean(swept(disc)) >= SPIN_MIN_SWEPT - 1e-12)
     if spinning:
         min_swept = 1.0
     r = robot.foot_radius

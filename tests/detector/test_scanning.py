@@ -211,7 +211,19 @@ def test_a_robot_backing_out_turned_off_its_track_may_go_without_the_arm() -> No
     assert walks_on_swept_ground(back, pose, ROBOT, strip(1.74, 2.94))
     assert not walks_on_swept_ground(back, pose, ROBOT, strip(1.74, 2.94), min_swept=1.0)
     assert not walks_on_swept_ground(back, pose, ROBOT, strip(2.2, 2.6))
-    # Turning in place needs all of the spin disc swept.
+    # Turning in place needs the spin disc swept: 99 % of its 960 probes (20 radii 0.03 m
+    # apart × 48 angles). A strip ending 0.45 m beside the centre (y = 2.84) leaves 32 probes
+    # of the 0.57 m disc out (3.3 %): held; one ending at 0.55 m, 5 probes (0.5 %): it turns.
     spin = GaitCommand(crab_angle=0.0, speed=0.0, yaw_rate=0.08, mode=GaitMode.SPIN)
-    assert not walks_on_swept_ground(spin, pose, ROBOT, strip(1.74, 2.94), spin_radius_m=0.57)
+    assert not walks_on_swept_ground(spin, pose, ROBOT, strip(1.5, 2.84), spin_radius_m=0.57)
+    assert walks_on_swept_ground(spin, pose, ROBOT, strip(1.5, 2.94), spin_radius_m=0.57)
     assert walks_on_swept_ground(spin, pose, ROBOT, strip(1.5, 3.0), spin_radius_m=0.57)
+    # One raster cell unswept at the disc's rim (the 10 m survey's lane-start spins, held at
+    # 0.053 rad/s for it) does not hold the turn; a sector of the rim (≥ 10 probes) does.
+    rim = np.array([pose.x + 0.57, pose.y])
+
+    def all_but(centre: np.ndarray, r: float):
+        return lambda xy: np.hypot(*(np.asarray(xy)[..., :2] - centre).T) > r
+
+    assert walks_on_swept_ground(spin, pose, ROBOT, all_but(rim, 0.005), spin_radius_m=0.57)
+    assert not walks_on_swept_ground(spin, pose, ROBOT, all_but(rim, 0.2), spin_radius_m=0.57)
