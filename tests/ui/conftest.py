@@ -340,6 +340,25 @@ def new_field(page: object) -> None:
     page.get_by_text("New field: type its name").wait_for()  # type: ignore[attr-defined]
 
 
+def take_control(page: object, rid: str) -> None:
+    """Press *Take control* and wait until the header says this console controls ``rid``."""
+    page.get_by_role("button", name="Take control").click()  # type: ignore[attr-defined]
+    page.get_by_text(f"You control {rid}.").wait_for()  # type: ignore[attr-defined]
+
+
+def run_coverage_mission(page: object, rid: str, name: str) -> None:
+    """As an operator: type field ``name`` (``type_field``), preview its coverage path, take
+    control of ``rid``, send the mission and start it."""
+    type_field(page, name)
+    page.get_by_role("tab", name="Mission").click()  # type: ignore[attr-defined]
+    page.get_by_role("button", name="Preview path").click()  # type: ignore[attr-defined]
+    page.get_by_text("sweeping").wait_for()  # type: ignore[attr-defined]
+    take_control(page, rid)
+    page.get_by_role("button", name="Send to robot").click()  # type: ignore[attr-defined]
+    page.get_by_text(f"loaded on {rid}").wait_for()  # type: ignore[attr-defined]
+    page.get_by_role("button", name="Start").click()  # type: ignore[attr-defined]
+
+
 def type_field(page: object, name: str, field: list = FIELD) -> None:
     """New field, its name, country, region and vertices typed as a list."""
     page.get_by_role("tab", name="Fields").click()  # type: ignore[attr-defined]

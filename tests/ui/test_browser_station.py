@@ -32,9 +32,11 @@ from .conftest import (
     new_field,
     project,
     project_page,
+    run_coverage_mission,
     save_shot,
     set_camera,
     start_robot,
+    take_control,
     type_field,
     wait_for,
 )
@@ -60,11 +62,6 @@ def png_array(png: bytes) -> np.ndarray:
     import matplotlib.image as mpimg
 
     return mpimg.imread(io.BytesIO(png), format="png")[..., :3]
-
-
-def take_control(page: object, rid: str) -> None:
-    page.get_by_role("button", name="Take control").click()  # type: ignore[attr-defined]
-    page.get_by_text(f"You control {rid}.").wait_for()  # type: ignore[attr-defined]
 
 
 @pytest.mark.slow
@@ -323,14 +320,7 @@ def test_eta_is_within_15_percent_of_the_real_mission_time(system, open_page,
         con = console_of(st, page)
         choose(page, "Robot", rid)
         wait_for(lambda: con.selected == rid, 5, f"{rid} selected")
-        type_field(page, "ETA field")
-        page.get_by_role("tab", name="Mission").click()
-        page.get_by_role("button", name="Preview path").click()
-        page.get_by_text("sweeping").wait_for()
-        take_control(page, rid)
-        page.get_by_role("button", name="Send to robot").click()
-        page.get_by_text(f"loaded on {rid}").wait_for()
-        page.get_by_role("button", name="Start").click()
+        run_coverage_mission(page, rid, "ETA field")
         start = wait_for(lambda: (s := system.state(rid)) is not None and s.safety.state ==
                          "mission" and s.mission is not None and s.mission.eta_s is not None
                          and s, 10, "the mission to start")

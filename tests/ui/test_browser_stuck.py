@@ -43,8 +43,9 @@ from .conftest import (
     console_of,
     free_port,
     gui_input,
+    run_coverage_mission,
     save_shot,
-    type_field,
+    take_control,
     wait_for,
 )
 
@@ -118,11 +119,6 @@ def stuck_system(tmp_path: Path) -> Iterator[tuple[System, list[str]]]:
         station.close()
 
 
-def take_control(page, rid: str) -> None:
-    page.get_by_role("button", name="Take control").click()
-    page.get_by_text(f"You control {rid}.").wait_for()
-
-
 def banner(page):
     return page.locator("#safety-banner")
 
@@ -190,14 +186,7 @@ def test_a_stuck_robot_is_shown_stuck_and_freed_from_the_station_three_ways(
     wait_for(lambda: all(st.alarms.get(a) for a in row), 20, "the row's alarms at the station")
 
     # A coverage mission over the field, planned, sent and started from the page.
-    type_field(page, "Stuck field")
-    page.get_by_role("tab", name="Mission").click()
-    page.get_by_role("button", name="Preview path").click()
-    page.get_by_text("sweeping").wait_for()
-    take_control(page, RID)
-    page.get_by_role("button", name="Send to robot").click()
-    page.get_by_text(f"loaded on {RID}").wait_for()
-    page.get_by_role("button", name="Start").click()
+    run_coverage_mission(page, RID, "Stuck field")
 
     # 1. Stuck at the row on its first lane: state, reason, where, the blocking alarms and
     # what to do, in the banner; Re-plan from here offered.
