@@ -626,6 +626,10 @@ class AlarmMerger:
         # no cluster but tell the joint fit where the objects are not.
         self._quiet: list[tuple[np.ndarray, ...]] = []
         self._deferred: list[tuple[_Cluster, int, np.ndarray, np.ndarray, float]] = []
+        # Objects only ever seen peaking at a pass end (left to a neighbouring lane that may
+        # never come: a lane re-planned around their zones), in the same form: reported at
+        # ``flush`` if no alarm has located them by then.
+        self._edge_waiting: list[tuple[_Cluster, int, np.ndarray, np.ndarray, float]] = []
         self._alarm_xy: list[tuple[float, float]] = []
         # Provisional zones kept for an object that waits (a pass-end or vague peak: its
         # position, its zones) until an alarm locates it, and those such alarms released.
@@ -635,6 +639,8 @@ class AlarmMerger:
         """Closed peaks dropped as repeat detections of an earlier alarm."""
         self.edge_dropped = 0
         """Closed peaks dropped because they lay at the end of a pass (beyond the strip)."""
+        self.edge_reported = 0
+        """Objects seen only at pass ends, reported at ``flush`` (no later pass located them)."""
 
     @property
     def open_clusters(self) -> int:
@@ -797,6 +803,20 @@ class AlarmMerger:
             if not self._near_alarm(pos[0], pos[1]):
                 alarms.append(self._record(c, i, pos, fit_cov, sig))
         self._deferred = []
+        # Objects seen only at pass ends and located by no later pass: an alarm all the
+        # same, or the deminers' map would lack an object the robot kept its feet away from
+        # (the 6 m × 5 m survey with mines where they hurt, seed 0, 12-24: a rated mine beside
+        # a lane re-planned around its provisional zones, seen at three pass ends, reported
+        # by nothing). Its position is biased inward (the response is truncated at the pass
+        # end, the object up to a coil radius beyond it): a spread of coil / √12 is added.
+        grow = (self.params.coil_radius_m**2 / 12.0) * np.eye(2)
+        pending = sorted(self._edge_waiting, key=lambda d: sigma_radius(d[3]))
+        while pending:
+            c, i, pos, fit_cov, sig = pending.pop(0)
+            if not self._near_alarm(pos[0], pos[1]):
+                self.edge_reported += 1
+                alarms.append(self._record(c, i, pos, fit_cov + grow, sig))
+        self._edge_waiting = []
         return MergeResult(tuple(alarms), (), self._withdrawn(closing))
 
     def _quiet_near(self, c: _Cluster) -> tuple[np.ndarray, ...]:
@@ -861,6 +881,8 @@ class AlarmMerger:
             for (i, pos, fit_cov), v in zip(peaks, vague, strict=True):
                 if edge[i]:
                     self.edge_dropped += 1
+                    if not self._near_alarm(pos[0], pos[1]):
+                        self._edge_waiting.append((c, i, pos, fit_cov, float(s[i])))
                     continue
                 if self._near_alarm(pos[0], pos[1]):
                     self.repeats += 1
@@ -898,6 +920,8 @@ class AlarmMerger:
         self._kept = [k for k, hit in zip(self._kept, same, strict=True) if not hit]
         self._deferred = [d for d in self._deferred
                           if np.hypot(*(d[2] - pos)) >= p.duplicate_radius_m]
+        self._edge_waiting = [d for d in self._edge_waiting
+                              if np.hypot(*(d[2] - pos)) >= p.duplicate_radius_m]
         radius = self._zone_radius(sigma, False)
         return AlarmRecord(
             t=c.t[i], x=float(pos[0]), y=float(pos[1]),

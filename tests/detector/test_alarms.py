@@ -243,6 +243,13 @@ def test_zones_kept_for_waiting_objects_go_when_each_is_located() -> None:
     assert len(alarms) == 1 and np.hypot(alarms[0].x - 3.0, alarms[0].y) < 0.02
     assert len(merger._kept) == 1 and merger._kept[0][1] == kept_a
     assert not any(z in withdrawn for z in kept_a)
+    # The mission ends and no pass has located the first: it is reported all the same (the
+    # 6 m × 5 m survey, seed 0: a rated mine beside a re-planned lane, seen at three pass
+    # ends, was on no map), its spread grown by coil / √12 for the truncated response.
+    end = merger.flush()
+    assert len(end.alarms) == 1 and np.hypot(end.alarms[0].x, end.alarms[0].y) < 0.02
+    assert end.alarms[0].sigma_m >= AlarmParams().coil_radius_m / np.sqrt(12)
+    assert merger.edge_reported == 1 and merger.flush().alarms == ()
 
 
 def test_an_object_vague_twice_is_reported_at_the_second_look() -> None:
