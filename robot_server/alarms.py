@@ -797,11 +797,7 @@ class AlarmMerger:
         closing = list(self._open)
         alarms = self._close(closing)
         # Objects still vague at the end: the best-located of each group, as they are.
-        pending = sorted(self._deferred, key=lambda d: sigma_radius(d[3]))
-        while pending:
-            c, i, pos, fit_cov, sig = pending.pop(0)
-            if not self._near_alarm(pos[0], pos[1]):
-                alarms.append(self._record(c, i, pos, fit_cov, sig))
+        alarms += self._report_waiting(self._deferred)
         self._deferred = []
         # Objects seen only at pass ends and located by no later pass: an alarm all the
         # same, or the deminers' map would lack an object the robot kept its feet away from
@@ -809,15 +805,24 @@ class AlarmMerger:
         # a lane re-planned around its provisional zones, seen at three pass ends, reported
         # by nothing). Its position is biased inward (the response is truncated at the pass
         # end, the object up to a coil radius beyond it): a spread of coil / √12 is added.
-        grow = (self.params.coil_radius_m**2 / 12.0) * np.eye(2)
-        pending = sorted(self._edge_waiting, key=lambda d: sigma_radius(d[3]))
-        while pending:
-            c, i, pos, fit_cov, sig = pending.pop(0)
-            if not self._near_alarm(pos[0], pos[1]):
-                self.edge_reported += 1
-                alarms.append(self._record(c, i, pos, fit_cov + grow, sig))
+        edge = self._report_waiting(self._edge_waiting,
+                                    (self.params.coil_radius_m**2 / 12.0) * np.eye(2))
+        self.edge_reported += len(edge)
         self._edge_waiting = []
-        return MergeResult(tuple(alarms), (), self._withdrawn(closing))
+        return MergeResult(tuple(alarms + edge), (), self._withdrawn(closing))
+
+    def _report_waiting(self, waiting: list[tuple[_Cluster, int, np.ndarray, np.ndarray,
+                                                   float]],
+                        grow: np.ndarray | None = None) -> list[AlarmRecord]:
+        """The alarms of the ``waiting`` objects (``_deferred``, ``_edge_waiting``) not yet
+        located by an alarm, the best-located first (each one's alarm drops the others it
+        repeats); ``grow`` (2, 2) [m²] added to each fit covariance."""
+        out = []
+        for c, i, pos, fit_cov, sig in sorted(waiting, key=lambda d: sigma_radius(d[3])):
+            if not self._near_alarm(pos[0], pos[1]):
+                out.append(self._record(c, i, pos, fit_cov if grow is None else fit_cov + grow,
+                                        sig))
+        return out
 
     def _quiet_near(self, c: _Cluster) -> tuple[np.ndarray, ...]:
         """The quiet samples (below the low threshold) within ``link_radius_m`` of the
@@ -878,10 +883,10 @@ class AlarmMerger:
             for q in kept_at:
                 self._kept.append((q, [z for z in c.zones if z not in c.withdrawn and np.hypot(
                     z.x - q[0], z.y - q[1]) < p.separation_m]))
-            for (i, pos, fit_cov), v in zip(peaks, vague, strict=True):
+            for (i, pos, fit_cov), v, w in zip(peaks, vague, wait, strict=True):
                 if edge[i]:
                     self.edge_dropped += 1
-                    if not self._near_alarm(pos[0], pos[1]):
+                    if w:  # (not on an object already alarmed)
                         self._edge_waiting.append((c, i, pos, fit_cov, float(s[i])))
                     continue
                 if self._near_alarm(pos[0], pos[1]):

@@ -195,12 +195,12 @@ class FreeGait:
         if tr is None and moving and not just_landed:
             last = self.transfers_started[-1][1] if self.transfers_started else None
             dec = plan_lift(feet, self._lo, self._hi, v_cmd, w_cmd, spin, p, last)
-            if dec.tripod is not None and self._press_hovering(1 - dec.tripod, events):
-                pass  # the tripod that stays presses its hovering feet down first
-            elif dec.tripod is not None:
-                self._lift(dec.tripod, sensed)
-                self._hip_band = self._reach_band(sensed.pose)
-                tr = self._tr
+            if dec.tripod is not None:
+                # The tripod that stays presses its hovering feet down first.
+                if not self._press_hovering(1 - dec.tripod, events):
+                    self._lift(dec.tripod, sensed)
+                    self._hip_band = self._reach_band(sensed.pose)
+                    tr = self._tr
             elif dec.condition == -1:
                 stop = StopReason.STABILITY
         support = self._support_mask()
