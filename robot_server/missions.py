@@ -154,6 +154,9 @@ class TrackedMission(Mission):
     """The estimated positions walked, every ``TRAIL_STEP_M`` (the way back, ``_retreat``)."""
     _given_up: list[shapely.Geometry] = field(default_factory=list, repr=False)
     """Ground given up by ``recover`` (discs ahead of where the robot was stuck)."""
+    _blocked_by: set[str] = field(default_factory=set, repr=False)
+    """Ids of the zones near the robot at each re-plan (``_replan``): once they have stopped
+    it they stay no-go for every later plan while they exist."""
 
     def step(self, x: float, y: float, yaw: float, dt: float, *,
              budget_exceeded: bool = False) -> MissionStep:
@@ -387,10 +390,15 @@ class TrackedMission(Mission):
         robot's way there first (points from where it stands, walked backwards)."""
         assert self.path is not None and self.area is not None
         near = [z for z in zones if math.hypot(z.x - x, z.y - y) < 1.5]
+        # Zones that stopped it before stay no-go: a row of alarms across the field, planned
+        # around only where it stands, sent the robot to the row's other end and back again
+        # (a 4 m × 3 m field, a row of seven zones: ten stops, 1,463 s; now two, 440 s).
+        self._blocked_by |= {z.id for z in near}
         # A zone under the body (the robot straddles it: its feet keep out by themselves)
         # would put the plan's start inside an obstacle.
+        no_go = [z for z in zones if z.id in self._blocked_by]
         blocked = [shapely.Point(z.x, z.y).buffer(z.safety_radius, quad_segs=8)
-                   for z in near if math.hypot(z.x - x, z.y - y) > z.safety_radius]
+                   for z in no_go if math.hypot(z.x - x, z.y - y) > z.safety_radius]
         done = swept_polygon(shapely.Polygon(self.area), swept)
         params = self.coverage or CoverageParams(swath_m=self.path.swath_m or 0.75)
         path = None
@@ -434,7 +442,7 @@ class TrackedMission(Mission):
             return "nothing left to reach: the rest of the field is left as remnants"
         self._retrack(path, 0)
         return (f"re-planned the rest of the field around zone(s) "
-                f"{', '.join(z.id for z in near) or '-'}{given_up}: {len(path)} segments, "
+                f"{', '.join(z.id for z in no_go) or '-'}{given_up}: {len(path)} segments, "
                 f"{path.length:.1f} m")
 
     SAME_PLAN_M = 0.05

@@ -255,7 +255,10 @@ class MissionPanel:
         eta = survey.mission_time(path, speed)
         limit = survey.sweep_speed_limit_mps()
         v, walk, t = eta.speed_mps, eta.walk_s, eta.total_s
-        capped = (f" (the detector's sweep limits the body to {limit:.3f} m/s)"
+        # Not "the body walks at": on swept ground lanes go up to the raster's g/T (0.049
+        # m/s measured at 0.05); the estimate's strict-lead speed balances the turns' and
+        # stops' extra time (docs/coverage.md, "Mission time").
+        capped = (" (counted slower than asked: the detector must sweep ahead of the feet)"
                   if speed > limit else "")
         self.summary.content = line(
             "ok", esc(f"{path.length:.1f} m ({path.sweep_length:.1f} m sweeping, "

@@ -660,17 +660,37 @@ def _plan_in_lane_frame(problem: _Problem, params: CoverageParams, replan: bool)
     if problem.start is not None:
         s = problem.start
         route.go(s, SegmentKind.TRANSIT)
-        if not region.loose.covers(Point(s)):
-            # Start in the headland strip (or outside the field): step straight onto the
-            # walkable region first.
-            q = nearest_points(region.region, Point(s))[0]
-            route.points.append((q.x, q.y))
+        step_on = _step_onto(problem)
+        if step_on != s:
+            # Start in the headland strip, in an obstacle's clearance (a stuck robot beside
+            # its zones) or outside the field: step straight onto the walkable region first.
+            route.points.append(step_on)
             route.kinds.append(SegmentKind.TRANSIT)
             if route.check is not None:
-                route.check.walk((q.x, q.y))
+                route.check.walk(step_on)
 
     _visit_greedy(route, cells, square=problem.fp is not None)
     return route
+
+
+def _step_onto(problem: _Problem) -> Point2:
+    """Where a route from the start (lane frame) enters the walkable region: the start
+    itself when it lies in it, else the nearest point of the nearest part of the region
+    that a straight step reaches without crossing an obstacle or no-go area (a robot stuck
+    in the clearance of a row of zones steps back to its own side, not through the row);
+    the nearest point of all when every step crosses one."""
+    assert problem.start is not None
+    region, s = problem.region, Point(problem.start)
+    if region.loose.covers(s):
+        return problem.start
+    points = [nearest_points(g, s)[0] for g in
+              sorted(shapely.get_parts(region.region), key=lambda g: g.distance(s))]
+    blocked = problem.blocked
+    for q in points:
+        if blocked is None or not LineString([s, q]).intersects(blocked):
+            return (q.x, q.y)
+    q = nearest_points(region.region, s)[0]
+    return (q.x, q.y)
 
 
 def _approach(route: _Route, entry: Point2) -> None:

@@ -212,3 +212,35 @@ def test_a_coverage_mission_keeps_its_field_and_margin_across_a_restart() -> Non
     assert back.area == mis.area and back.obstacles == mis.obstacles
     assert back.coverage == mis.coverage and back.coverage.headland_m == 0.5
     assert back.path.segments == mis.path.segments
+
+
+
+def test_zones_that_stopped_the_robot_stay_no_go_for_later_replans() -> None:
+    # A row of alarms across the field (x = 3 m, y = 0 … 5 m, discs overlapping: no foot gets
+    # through). Planned around only the zones near where it stood, the robot was sent to the
+    # row's other end, stuck there, re-planned around those only and sent back through the
+    # first end: a 4 m × 3 m field took ten stops and 1,463 s (now two, 440 s, the
+    # ground beyond the row a remnant). Zones that stopped it once stay no-go.
+    mis, _, _ = on_first_lane()
+    row = [m.ForbiddenZone(x=3.0, y=0.45 * k, radius=0.1, safety_radius=0.35,
+                           source="alarm", id=f"z{k}", alarm_id=f"a{k}") for k in range(12)]
+    swept = lambda xy: np.asarray(xy)[..., 0] < 2.6  # noqa: E731 (the row's near side)
+    texts: list[str | None] = []
+    for spot in ((2.4, 1.2), (2.4, 3.8)):
+        for _ in range(TrackedMission.MAX_TRIES_HERE + 1):  # past the detours tried here
+            texts.append(mis.recover(*spot, row, ROBOT, swept))
+            if texts[-1] and not texts[-1].startswith("detour"):
+                break
+        if texts[-1] is None:
+            continue  # no plan from here: it waits for its operator (no trail to back along)
+        # Each plan keeps out of every zone that has stopped the robot so far.
+        named = texts[-1].split("zone(s) ")[1].split(":")[0].split(";")[0].split(", ")
+        assert {"z0", "z5"} <= set(named), texts
+        stopped = shapely.union_all([shapely.Point(z.x, z.y).buffer(z.safety_radius - 0.02)
+                                     for z in row if z.id in named])
+        legs = shapely.MultiLineString([[q.start, q.end] for q in mis.path.segments])
+        assert not legs.intersects(stopped), texts
+    assert texts[0] and texts[0].startswith("re-planned") and "z0" in texts[0], texts
+    # From the second end no plan crosses the row again (before: one through its first end).
+    second = [t for t in texts[1:] if t is not None]
+    assert all("z0" in t and "z11" in t for t in second), texts

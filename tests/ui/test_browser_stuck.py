@@ -13,7 +13,8 @@ robot server restores their zones; the station gets the alarms by its replay on 
 The robot server runs with its mission's own ways on (detours, re-plans, backing out) turned
 off (``--set tracking.own_recoveries=0``, as an operator who wants to decide each time would
 set it): the first stop at the row waits for the operator. With them on, a row across the
-whole field kept the robot re-planning between two spots (noted in issue 13).
+whole field used to keep the robot re-planning between its two ends; the zones that stopped it
+now stay no-go (``TrackedMission._replan``) and the ground beyond the row becomes a remnant.
 """
 
 from __future__ import annotations
