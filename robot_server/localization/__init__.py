@@ -69,6 +69,7 @@ class LocalizationConfig:
         0.001, "dgps_bias_sigma_m": 0.01, "dgps_bias_tau_s": 120, "compass_bias_sigma_deg": 2,
         "compass_bias_tau_s": 600, "dgps_age_s": 0.05, "dgps_age_sigma_s": 0.05,
         "antenna_offset_m": [0, 0, 0.3], "alert_limit_m": 0.063, "integrity_risk": 0.001,
+        "odometry_noise_scale": 9 (``DeadReckoningNoise.scaled``: rough ground),
         "compass_calibration": {"sense": -1, "offset": 0.0, "knots": [...], "corrections":
         [...]}}`` (calibration angles in rad, as written by ``CompassCalibration`` /
         ``fit_compass_calibration``); ``model`` picks the EKF preset (``EkfConfig.preset``),
@@ -79,7 +80,7 @@ class LocalizationConfig:
                   "dgps_age_sigma_s")
         allowed = {"model", "gating", "use_qualities", "use_roll_method", "compass_calibration",
                    "compass_bias_sigma_deg", "antenna_offset_m", "alert_limit_m",
-                   "integrity_risk", *floats}
+                   "integrity_risk", "odometry_noise_scale", *floats}
         unknown = set(d) - allowed
         if unknown:
             raise ValueError(f"localization_config: unknown keys {sorted(unknown)}")
@@ -110,6 +111,10 @@ class LocalizationConfig:
         if "use_roll_method" in d:
             kw["dead_reckoning"] = replace(ekf.dead_reckoning,
                                            use_roll_method=bool(d["use_roll_method"]))
+        if "odometry_noise_scale" in d:
+            dr = kw.get("dead_reckoning", ekf.dead_reckoning)
+            kw["dead_reckoning"] = replace(dr, noise=dr.noise.scaled(
+                float(d["odometry_noise_scale"])))
         if "compass_calibration" in d:
             dr = kw.get("dead_reckoning", ekf.dead_reckoning)
             kw["dead_reckoning"] = replace(dr, compass=_calibration_from_dict(

@@ -14,7 +14,8 @@ rotated, never cos θ / sin θ on a diagonal).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from typing import Annotated
 
 import numpy as np
@@ -106,6 +107,15 @@ class DeadReckoningNoise:
                                    "across-track variance per tripod lift [m²]")] = 4e-6
     yaw_var_per_lift: Annotated[float, Meta(ge=0.0, description=
                                 "yaw variance per tripod lift [rad²]")] = 1e-6
+
+    def scaled(self, k: float) -> DeadReckoningNoise:
+        """The same model with its position variances (per metre and per lift) times ``k``
+        (> 0): the feet slip more on rough ground than the defaults assume (2 cm rough
+        ground on MuJoCo wants k ≈ 9, σ × 3: docs/localization.md)."""
+        if not (math.isfinite(k) and k > 0):
+            raise ValueError(f"noise scale: must be a finite value > 0, got {k}")
+        return replace(self, **{n: getattr(self, n) * k for n in (
+            "along_var_per_m", "across_var_per_m", "along_var_per_lift", "across_var_per_lift")})
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first negative variance."""

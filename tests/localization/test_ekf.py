@@ -265,3 +265,19 @@ def test_config_validation_names_the_parameter() -> None:
                                                               "corrections": [0.0, 0.0]}})
     with pytest.raises(ValueError, match="kind"):
         make_localizer("kalman", None, None, None)  # type: ignore[arg-type]
+
+
+def test_odometry_noise_scale_multiplies_the_position_variances_only() -> None:
+    # Rough ground (2 cm on MuJoCo): the feet slip more than the flat-ground defaults say,
+    # the filter grows overconfident (NEES ~80) and rejects good RTK fixes for good.
+    base = LocalizationConfig().ekf.dead_reckoning.noise
+    rough = LocalizationConfig.from_dict({"odometry_noise_scale": 9}).ekf.dead_reckoning.noise
+    cov0 = base.body_covariance(0.05, 0.0, 0.01, 1)
+    cov9 = rough.body_covariance(0.05, 0.0, 0.01, 1)
+    floor = base.floor_var_m2
+    assert cov9[0, 0] - floor == pytest.approx(9 * (cov0[0, 0] - floor))
+    assert cov9[1, 1] - floor == pytest.approx(9 * (cov0[1, 1] - floor))
+    assert cov9[2, 2] == pytest.approx(cov0[2, 2])  # heading left alone: the compass bounds it
+    for bad in (0, -1, float("nan")):
+        with pytest.raises(ValueError, match="noise scale"):
+            LocalizationConfig.from_dict({"odometry_noise_scale": bad})
