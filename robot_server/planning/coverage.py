@@ -683,13 +683,11 @@ def _step_onto(problem: _Problem) -> Point2:
     region, s = problem.region, Point(problem.start)
     if region.loose.covers(s):
         return problem.start
-    points = [nearest_points(g, s)[0] for g in
-              sorted(shapely.get_parts(region.region), key=lambda g: g.distance(s))]
+    steps = [nearest_points(g, s)[0] for g in
+             sorted(shapely.get_parts(region.region), key=lambda g: g.distance(s))]
     blocked = problem.blocked
-    for q in points:
-        if blocked is None or not LineString([s, q]).intersects(blocked):
-            return (q.x, q.y)
-    q = nearest_points(region.region, s)[0]
+    q = next((q for q in steps
+              if blocked is None or not LineString([s, q]).intersects(blocked)), steps[0])
     return (q.x, q.y)
 
 
