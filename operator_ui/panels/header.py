@@ -54,7 +54,7 @@ BLOCKING_NAMED = 6
 """Blocking zones named in the banner (a robot beside a band of alarms lists dozens)."""
 
 HEADER_WIDTH_PX = 430
-HEADER_HEIGHT_PX = 250
+HEADER_HEIGHT_PX = 300
 HEADER_TOP_PX = 12
 """The header floats this far from the 3D view's top-left corner [px]."""
 
@@ -190,7 +190,8 @@ class HeaderPanel:
                 hint="Emergency stop of the selected robot (latched until reset); needs no "
                      "control",
             )
-            self.banner = gui.add_html(safety_banner_html(None, None, "offline", None, ""))
+            # Control and the reply line above the banner too: a stuck robot's banner (its
+            # ways out, the zones that block it) ran them off the header's foot.
             self.take = gui.add_button("Take control", icon=viser.Icon.HAND_GRAB,
                                        hint="Only the console holding control may drive "
                                             "the robot or run its missions")
@@ -198,6 +199,7 @@ class HeaderPanel:
                                             visible=False)
             self.release = gui.add_button("Release control", color="gray", visible=False)
             self.message = gui.add_html("")
+            self.banner = gui.add_html(safety_banner_html(None, None, "offline", None, ""))
             self.identity = gui.add_html(self._identity_html())
         self.panel.float(x=HEADER_TOP_PX, y=HEADER_TOP_PX, width=HEADER_WIDTH_PX,
                          height=HEADER_HEIGHT_PX)

@@ -148,18 +148,19 @@ IN_HEADER_VIEW_JS = """([text, whole]) => {
 of it; else it begins there), the banner's title above it too."""
 
 
-def estop_in_view(page) -> bool:
-    """E-STOP on screen and on top (the element at its centre is the button)."""
-    box = page.get_by_role("button", name="E-STOP", exact=True).bounding_box()
+def button_in_view(page, name: str = "E-STOP") -> bool:
+    """The button ``name`` on screen and on top (the element at its centre is the button),
+    without scrolling anything."""
+    box = page.get_by_role("button", name=name, exact=True).bounding_box()
     vw, vh = page.viewport_size["width"], page.viewport_size["height"]
     if not (box and 0 <= box["x"] and box["x"] + box["width"] <= vw and 0 <= box["y"]
             and box["y"] + box["height"] <= vh):
         return False
     return page.evaluate(
-        "([x, y]) => { const e = document.elementFromPoint(x, y);"
+        "([x, y, name]) => { const e = document.elementFromPoint(x, y);"
         " return !!(e && e.closest('button') && "
-        "e.closest('button').innerText.includes('E-STOP')); }",
-        [box["x"] + box["width"] / 2, box["y"] + box["height"] / 2])
+        "e.closest('button').innerText.includes(name)); }",
+        [box["x"] + box["width"] / 2, box["y"] + box["height"] / 2, name])
 
 
 def moved(system: System, p: tuple[float, float], d: float) -> bool:
@@ -205,7 +206,9 @@ def test_a_stuck_robot_is_shown_stuck_and_freed_from_the_station_three_ways(
     save_shot(page, tmp_path, "ui_stuck.png")
     # However long the banner, E-STOP stays in view; so do the state, the reason and the
     # start of the blocking alarms' line (the rest of the banner scrolls in the header).
-    assert estop_in_view(page), "E-STOP out of view while the robot is stuck"
+    assert button_in_view(page), "E-STOP out of view while the robot is stuck"
+    # And the control buttons, without scrolling the header (they sat below the banner).
+    assert button_in_view(page, "Release control"), "Release control below the banner"
     assert page.evaluate(IN_HEADER_VIEW_JS, ["no valid foothold for its feet", True])
     assert page.evaluate(IN_HEADER_VIEW_JS, ["release a blocking zone", False])
 
