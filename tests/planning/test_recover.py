@@ -214,7 +214,6 @@ def test_a_coverage_mission_keeps_its_field_and_margin_across_a_restart() -> Non
     assert back.path.segments == mis.path.segments
 
 
-
 def test_zones_that_stopped_the_robot_stay_no_go_for_later_replans() -> None:
     # A row of alarms across the field (x = 3 m, y = 0 … 5 m, discs overlapping: no foot gets
     # through). Planned around only the zones near where it stood, the robot was sent to the

@@ -340,6 +340,21 @@ def new_field(page: object) -> None:
     page.get_by_text("New field: type its name").wait_for()  # type: ignore[attr-defined]
 
 
+def button_in_view(page: object, name: str = "E-STOP") -> bool:
+    """The button ``name`` on screen and on top (the element at its centre is the button),
+    without scrolling anything."""
+    box = page.get_by_role("button", name=name, exact=True).bounding_box()  # type: ignore[attr-defined]
+    vw, vh = page.viewport_size["width"], page.viewport_size["height"]  # type: ignore[attr-defined]
+    if not (box and 0 <= box["x"] and box["x"] + box["width"] <= vw and 0 <= box["y"]
+            and box["y"] + box["height"] <= vh):
+        return False
+    return page.evaluate(  # type: ignore[attr-defined]
+        "([x, y, name]) => { const e = document.elementFromPoint(x, y);"
+        " return !!(e && e.closest('button') && "
+        "e.closest('button').innerText.includes(name)); }",
+        [box["x"] + box["width"] / 2, box["y"] + box["height"] / 2, name])
+
+
 def take_control(page: object, rid: str) -> None:
     """Press *Take control* and wait until the header says this console controls ``rid``."""
     page.get_by_role("button", name="Take control").click()  # type: ignore[attr-defined]

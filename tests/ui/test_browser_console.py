@@ -24,6 +24,7 @@ from protocol.geo import Datum
 
 from .conftest import (
     FIELD,
+    button_in_view,
     close_pages,
     console_of,
     fill,
@@ -287,18 +288,9 @@ def test_the_header_stays_visible_when_any_panel_scrolls(console_page) -> None:
                 el.scrollTop = el.scrollHeight; if (el.scrollTop > 0) n += 1; }
             }
             return n; }""")
-        estop = page.get_by_role("button", name="E-STOP", exact=True)
-        box = estop.bounding_box()
-        vw, vh = page.viewport_size["width"], page.viewport_size["height"]
-        assert box and 0 <= box["x"] and box["x"] + box["width"] <= vw
-        assert 0 <= box["y"] and box["y"] + box["height"] <= vh, f"E-STOP off screen ({tab})"
-        # Nothing covers it: the element at its centre is the button (or inside it).
-        on_top = page.evaluate(
-            "([x, y]) => { const e = document.elementFromPoint(x, y);"
-            " return !!(e && e.closest('button') && "
-            "e.closest('button').innerText.includes('E-STOP')); }",
-            [box["x"] + box["width"] / 2, box["y"] + box["height"] / 2])
-        assert on_top, f"E-STOP covered in the {tab} tab"
+        # On screen, and nothing covers it: the element at its centre is the button.
+        assert button_in_view(page), f"E-STOP off screen or covered in the {tab} tab"
+        vh = page.viewport_size["height"]
         banner = page.locator("#safety-banner").bounding_box()
         assert banner and 0 <= banner["y"] and banner["y"] + banner["height"] <= vh
     assert scrolled >= 1, "no panel was long enough to scroll: the test proves nothing"

@@ -40,6 +40,7 @@ from .conftest import (
     REPO,
     RobotProcess,
     System,
+    button_in_view,
     choose,
     console_of,
     free_port,
@@ -146,21 +147,6 @@ IN_HEADER_VIEW_JS = """([text, whole]) => {
 }"""
 """Whether the banner line holding ``text`` lies in the header's visible area (``whole``: all
 of it; else it begins there), the banner's title above it too."""
-
-
-def button_in_view(page, name: str = "E-STOP") -> bool:
-    """The button ``name`` on screen and on top (the element at its centre is the button),
-    without scrolling anything."""
-    box = page.get_by_role("button", name=name, exact=True).bounding_box()
-    vw, vh = page.viewport_size["width"], page.viewport_size["height"]
-    if not (box and 0 <= box["x"] and box["x"] + box["width"] <= vw and 0 <= box["y"]
-            and box["y"] + box["height"] <= vh):
-        return False
-    return page.evaluate(
-        "([x, y, name]) => { const e = document.elementFromPoint(x, y);"
-        " return !!(e && e.closest('button') && "
-        "e.closest('button').innerText.includes(name)); }",
-        [box["x"] + box["width"] / 2, box["y"] + box["height"] / 2, name])
 
 
 def moved(system: System, p: tuple[float, float], d: float) -> bool:
