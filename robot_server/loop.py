@@ -573,7 +573,7 @@ class RobotLoop:
         if not isinstance(mis, TrackedMission) or mis.area is None:
             raise Rejected("only a coverage mission can be re-planned")
         x, y, yaw = self.pose()
-        text = mis._replan(x, y, self.terrain.zones, self.terrain.swept, heading=yaw)
+        text = mis.replan(x, y, self.terrain.zones, self.terrain.swept, yaw)
         if text is None:
             raise Rejected("re-planning found no way from here")
         self.event("info", "replanned", text)

@@ -19,6 +19,7 @@ Everything here is pure: no I/O, no clock but the ``dt`` it is given.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import uuid
 from collections import deque
@@ -33,6 +34,7 @@ from robot_server.detour import Detour, plan_detour, segment_to_world, to_world
 from robot_server.gait.types import GaitCommand, GaitMode
 from robot_server.model import SILO6
 from robot_server.planning.coverage import CoverageParams, plan_coverage, replan_coverage
+from robot_server.planning.footprint import Footprint, step_on_swept
 from robot_server.planning.path import CoveragePath, Segment, SegmentKind
 from robot_server.planning.survey import mission_time_s
 from robot_server.remnants import remnants, swept_polygon
@@ -40,6 +42,13 @@ from robot_server.scanning import SweepParams, footprint_extent
 from robot_server.tracking import PathTracker, TrackingOutput, TrackingParams
 
 SweptFn = Callable[[np.ndarray], np.ndarray]
+
+
+@functools.cache
+def _silo6_footprint() -> Footprint:
+    """SILO6's feet and arm model at the default settings (``Footprint.silo6``)."""
+    return Footprint.silo6()
+
 
 RECORD_VERSION = 2
 """Version of ``Mission.record``'s layout (1: path missions only, still readable)."""
@@ -154,6 +163,9 @@ class TrackedMission(Mission):
     """The estimated positions walked, every ``TRAIL_STEP_M`` (the way back, ``_retreat``)."""
     _given_up: list[shapely.Geometry] = field(default_factory=list, repr=False)
     """Ground given up by ``recover`` (discs ahead of where the robot was stuck)."""
+    _walked_heading: float | None = field(default=None, repr=False)
+    """The estimated yaw [rad] when the last trail point was laid: the heading the body
+    walked in with (a spin in place lays none)."""
     _blocked_by: set[str] = field(default_factory=set, repr=False)
     """Ids of the zones near the robot at each re-plan (``_replan``): once they have stopped
     it they stay no-go for every later plan while they exist."""
@@ -166,6 +178,7 @@ class TrackedMission(Mission):
         self.position = (float(x), float(y))
         if not self._trail or math.dist(self._trail[-1], self.position) >= self.TRAIL_STEP_M:
             self._trail.append(self.position)
+            self._walked_heading = float(yaw)
         self.segment = int(out.segment)
         self.done = bool(out.done)
         remaining = None
@@ -267,6 +280,14 @@ class TrackedMission(Mission):
             return None
         ahead = max(0, tries - self.MAX_TRIES_HERE - self.MAX_REPLANS_HERE + 1)
         backed_out = tries > self.MAX_TRIES_HERE
+        if not backed_out and not self._spin_free(zones)(x, y):
+            # A plan from here starts hemmed in: no spin clears the zones and the ground
+            # beside is not swept, so its first leg is walked sideways onto ground the sweep
+            # gate holds, or spun into a zone (the 6 m × 5 m survey, seed 0: eight stops at
+            # one spot). Back along its own track to where it can turn, plan from there.
+            text = self._retreat(x, y, zones, swept, heading, spin_clear=True)
+            if text is not None:
+                return text
         if backed_out:
             # A plan from here has not freed it (the gait cannot take the plan's first step
             # from this stance: seed 0 of the 10 m survey stood 60 s at one spot through
@@ -278,6 +299,21 @@ class TrackedMission(Mission):
         if text is None and not (backed_out and ahead == 0):  # (that one failed just now)
             text = self._retreat(x, y, zones, swept, heading)
         return text
+
+    def replan(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], swept: SweptFn,
+               heading: float) -> str | None:
+        """The operator's *Re-plan from here* for a robot at (x, y) [m] with yaw ``heading``
+        [rad]: the rest of the field re-planned from where it stands around the zones near
+        it (``_replan``; those that stopped it before stay no-go). A sentence saying what
+        changed, or None when no plan reaches the rest of the field (or for a path mission).
+        Unlike ``recover`` it does not back out first: the operator asked for a plan from
+        here (and may drive the robot elsewhere by hand first)."""
+        if self.area is None:
+            return None
+        return self._replan(x, y, zones, swept, heading=heading)
+
+    NEAR_M = 1.5
+    """[m] the zones this close to where the robot is stuck become no-go for its re-plans."""
 
     RETREAT_M = (0.5, 1.0, 1.5, 2.5)
     """[m] how far back along its own walked (swept) path a robot the planner sees hemmed
@@ -305,16 +341,21 @@ class TrackedMission(Mission):
         return []
 
     def _retreat(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], swept: SweptFn,
-                 heading: float, give_up: int = 0) -> str | None:
+                 heading: float, give_up: int = 0, spin_clear: bool = False) -> str | None:
         """Walk back along the walked path (``RETREAT_M``) and re-plan the rest from there:
         a robot between zones that the planner's body clearance closes off (the gait
         walked in, the planner sees no way out) backs out over its own swept track, legs
-        walked backwards without turning (``SegmentKind.DETOUR``)."""
+        walked backwards without turning (``SegmentKind.DETOUR``); with ``spin_clear`` only
+        as far back as where a spin clears every zone (``_spin_free``). The zones around
+        where it was stuck stay no-go for the plans from there (``_blocked_by``)."""
+        self._blocked_by |= {z.id for z in zones if math.hypot(z.x - x, z.y - y) < self.NEAR_M}
         for dist in self.RETREAT_M:
             back = self._walked_back(x, y, dist)
             if not back or math.dist(back[-1], (x, y)) < 0.25:
                 continue
             bx, by = back[-1]
+            if spin_clear and not self._spin_free(zones)(bx, by):
+                continue
             text = self._replan(bx, by, zones, swept, give_up=give_up, heading=heading,
                                 via=[(x, y), *back])
             if text is not None:
@@ -389,7 +430,7 @@ class TrackedMission(Mission):
         ``BLOCKED_AHEAD_M`` ahead along ``heading`` [rad] (``recover``); ``via`` the
         robot's way there first (points from where it stands, walked backwards)."""
         assert self.path is not None and self.area is not None
-        near = [z for z in zones if math.hypot(z.x - x, z.y - y) < 1.5]
+        near = [z for z in zones if math.hypot(z.x - x, z.y - y) < self.NEAR_M]
         # Zones that stopped it before stay no-go: a row of alarms across the field, planned
         # around only where it stands, sent the robot to the row's other end and back again
         # (a 4 m × 3 m field, a row of seven zones: ten stops, 1,463 s; now two, 440 s).
@@ -423,7 +464,7 @@ class TrackedMission(Mission):
                     new_obstacles=[list(b.exterior.coords)[:-1] for b in extra], params=params)
             except ValueError:
                 continue
-            path = self._back_off(path, heading)
+            path = self._back_off(path, heading, self._spin_free(zones), done)
             if not self._same_plan(path.segments, rest):
                 if disc is not None:
                     self._given_up.append(disc)  # given up for good: later plans keep out
@@ -440,7 +481,12 @@ class TrackedMission(Mission):
         if not len(path.segments):
             self.done = True
             return "nothing left to reach: the rest of the field is left as remnants"
-        self._retrack(path, 0)
+        # Backing out along its trail, the body holds the heading it walked in with (turned
+        # back to first: stuck part-way through a spin, its feet retrace the footholds they
+        # had). A plain re-plan's first leg keeps the heading the body has: turned back
+        # first, a robot held at the stability floor part-way through its first spin stopped
+        # again and again (the 6 m × 5 m survey, seed 1).
+        self._retrack(path, 0, hold_heading=self._walked_heading if via else None)
         return (f"re-planned the rest of the field around zone(s) "
                 f"{', '.join(z.id for z in no_go) or '-'}{given_up}: {len(path)} segments, "
                 f"{path.length:.1f} m")
@@ -456,22 +502,76 @@ class TrackedMission(Mission):
             math.dist(q.start, r.start) <= cls.SAME_PLAN_M
             and math.dist(q.end, r.end) <= cls.SAME_PLAN_M for q, r in zip(a, b, strict=True))
 
-    @staticmethod
-    def _back_off(path: CoveragePath, heading: float) -> CoveragePath:
+    def _spin_annulus_m(self) -> tuple[float, float]:
+        """(inner, outer) [m]: how near to and how far from the body centre a spin in place
+        may put a foot (its radius included). Outer: ``Footprint.obstacle_clearance``, the
+        distance the planner keeps its track from a no-go edge; inner: the work volumes'
+        nearest point (a zone under the body, straddled, does not hold a spin)."""
+        fp = (self.coverage.footprint if self.coverage is not None else None) \
+            or _silo6_footprint()
+        inner = min(shapely.Point(0.0, 0.0).distance(leg) for leg in fp.walk_legs)
+        return max(0.0, inner - fp.foot_radius_m), fp.obstacle_clearance[0]
+
+    def _spin_free(self, zones: Sequence[m.ForbiddenZone]) -> Callable[[float, float], bool]:
+        """A test of whether a spin in place at (x, y) [m] keeps every foot out of the
+        safety disc of every one of ``zones``."""
+        inner, outer = self._spin_annulus_m()
+        zx = np.array([z.x for z in zones], float)
+        zy = np.array([z.y for z in zones], float)
+        zr = np.array([z.safety_radius for z in zones], float)
+
+        def free(x: float, y: float) -> bool:
+            d = np.hypot(zx - x, zy - y)
+            return not bool(np.any((d - zr < outer) & (d + zr > inner)))
+        return free
+
+    SPIN_PROBE_M = 0.02
+    """[m] spacing of the points along a plan's first leg probed for a spin clear of zones."""
+
+    @classmethod
+    def _back_off(cls, path: CoveragePath, heading: float,
+                  spin_free: Callable[[float, float], bool] | None = None,
+                  swept: shapely.Geometry | None = None) -> CoveragePath:
         """A re-plan that starts by going back along the body's own (swept) track walks that
         first leg backwards, without turning (a ``DETOUR`` leg never spins): a stuck robot's
-        spin in place would swing its feet into the zones that stopped it."""
+        spin in place would swing its feet into the zones that stopped it. A first leg from a
+        spot where a spin would sweep a foot into a zone's safety disc (``spin_free``
+        false) is walked without turning as far as the first spot where a spin clears
+        every zone, and goes on from there as planned (the spin there, then the rest) —
+        when that piece lies on ``swept`` ground (``footprint.step_on_swept``); a piece
+        walked sideways onto unswept ground is one the sweep gate holds (the station's
+        *Re-plan from here* beside a row of alarms: the robot never moved), so that leg
+        spins where it starts, as planned, the foothold search keeping the feet out of the
+        zones."""
         segs = list(path.segments)
-        if segs and segs[0].kind is SegmentKind.TRANSIT and abs(
-                math.remainder(segs[0].heading - heading, 2 * math.pi)) > math.pi / 2:
-            segs[0] = Segment(segs[0].start, segs[0].end, SegmentKind.DETOUR)
+        if not segs or segs[0].kind is not SegmentKind.TRANSIT:
+            return path
+        first = segs[0]
+        if abs(math.remainder(first.heading - heading, 2 * math.pi)) > math.pi / 2:
+            segs[0] = Segment(first.start, first.end, SegmentKind.DETOUR)
             return CoveragePath(tuple(segs), swath_m=path.swath_m, angle=path.angle)
-        return path
+        if spin_free is None or spin_free(*first.start):
+            return path
+        c, s = math.cos(first.heading), math.sin(first.heading)
+        for u in np.arange(cls.SPIN_PROBE_M, first.length - cls.SPIN_PROBE_M,
+                           cls.SPIN_PROBE_M):
+            q = (first.start[0] + u * c, first.start[1] + u * s)
+            if spin_free(*q):
+                pieces = [Segment(first.start, q, SegmentKind.DETOUR),
+                          Segment(q, first.end, SegmentKind.TRANSIT)]
+                break
+        else:
+            q, pieces = first.end, [Segment(first.start, first.end, SegmentKind.DETOUR)]
+        if swept is not None and not step_on_swept(_silo6_footprint(), first.start, q, swept):
+            return path
+        segs[0:1] = pieces
+        return CoveragePath(tuple(segs), swath_m=path.swath_m, angle=path.angle)
 
-    def _retrack(self, path: CoveragePath, segment: int) -> None:
+    def _retrack(self, path: CoveragePath, segment: int,
+                 hold_heading: float | None = None) -> None:
         assert self.tracker is not None
         self.path = path
-        self.tracker = PathTracker(path, self.tracker.params)
+        self.tracker = PathTracker(path, self.tracker.params, hold_heading=hold_heading)
         self.tracker.segment = segment
         self.segment = segment
         self.covered_m = 0.0

@@ -177,8 +177,12 @@ class PathTracker:
     """
 
     def __init__(
-        self, path: CoveragePath | Sequence[tuple[float, float]], params: TrackingParams
+        self, path: CoveragePath | Sequence[tuple[float, float]], params: TrackingParams,
+        hold_heading: float | None = None,
     ) -> None:
+        """``hold_heading`` [rad]: the heading a path that starts by backing out (``DETOUR``
+        legs before any sweep) holds, turned to in place first; None holds the heading the
+        body has (``_connector_heading``)."""
         params.validate()
         if not isinstance(path, CoveragePath):
             path = CoveragePath.from_points(path)
@@ -190,6 +194,8 @@ class PathTracker:
         self._spinning: bool | None = None  # None = decide at the segment start
         self._recovering = False  # walking sideways to the line after a spin
         self._no_recovery = -1  # the segment on which the sideways walk was given up
+        self.hold_heading = hold_heading
+        self._unspin = hold_heading is not None  # turn to hold_heading before backing out
 
     @property
     def recovering(self) -> bool:
@@ -233,7 +239,7 @@ class PathTracker:
             # before it: hold the heading it has. Taking the next lane's made a stuck robot
             # turn at the yaw-rate limit while it backed out between the zones, and no
             # foothold fitted that motion (the 10 m survey, seed 0: stuck for good).
-            return yaw
+            return yaw if self.hold_heading is None else self.hold_heading
         if not self.params.connector_turn:
             return segs[i - 1].heading
         for s in segs[i + 1 :]:
@@ -289,6 +295,14 @@ class PathTracker:
 
         if self._is_crab_connector(i):
             eps = wrap_angle(yaw - self._connector_heading(i, yaw))
+            if self._unspin and seg.kind is SegmentKind.DETOUR and abs(eps) >= p.spin_exit:
+                # Stuck part-way through a spin, turn back the way it came in place (its feet
+                # retrace footholds they had) before backing out: walking back turned, or
+                # turning while walking, found no foothold beside a zone (the L 8 m × 6 m
+                # survey, seed 1, MuJoCo: stuck for good 34° into a lane-end spin).
+                return TrackingOutput(GaitCommand(0.0, 0.0, self._yaw_rate(eps, dt),
+                                                  GaitMode.SPIN), i, False, e, eps, False, None)
+            self._unspin = False
             alpha = wrap_angle(seg.heading + beta - yaw)  # walk along the connector as it is
             cmd = GaitCommand(alpha, p.speed, self._yaw_rate(eps, dt), GaitMode.CRAB)
             return TrackingOutput(cmd, i, False, e, eps, False, None)

@@ -126,7 +126,8 @@ class LiftDecision:
 
 def plan_lift(
     feet: np.ndarray, lo: np.ndarray, hi: np.ndarray, v: np.ndarray, omega: float,
-    spin: bool, params: GaitParams, last: int | None = None,
+    spin: bool, params: GaitParams, last: int | None = None, avoid: int | None = None,
+    exhausted: bool = False,
 ) -> LiftDecision:
     """Lift-off planner (3.7), called while both tripods support.
 
@@ -136,7 +137,12 @@ def plan_lift(
     ME > ME_min. The spinning gait lifts at once the tripod that did not transfer ``last``
     (3.10.2: "a tripod starts its transfer when the other finishes"). If the tripod that should lift
     cannot (the other's ME too small) but the other can, that one lifts instead, so the robot
-    never locks itself in place. ``feet`` (6, 3) body frame; ``lo``/``hi`` (6, 2) walls.
+    never locks itself in place. ``avoid``: a tripod whose last transfer found no foothold
+    and went back down on its lift-off footholds; when it is the one to lift, the other lifts
+    instead if the first alone keeps ME > ME_min (its feet take another stance, from which
+    the first may find footholds: a middle foot beside a zone had none on its side for a
+    sideways walk, and the same tripod lifted again and again). ``feet`` (6, 3) body frame;
+    ``lo``/``hi`` (6, 2) walls.
     """
     kin = kinematic_time(feet[:, :2], lo, hi, v, omega, params)
     kin_l = kin.tolist()
@@ -153,10 +159,12 @@ def plan_lift(
         ell = transfer_point_scalar(feet[list(TRIPODS[1 - x])],
                                     (float(v[0]) / speed, float(v[1]) / speed), r_e)[0]
         cond1 = ell <= 0.0
-        cond2 = k_trip[x] <= 0.0
+        cond2 = k_trip[x] <= 0.0 or exhausted
         fire, cond = cond1 or cond2, (1 if cond1 else 2)
     if not fire:
         return LiftDecision(None, 0, ell)
+    if x == avoid and me_other[1 - x] > params.me_min:
+        return LiftDecision(1 - x, cond, ell)
     if me_other[x] > params.me_min:
         return LiftDecision(x, cond, ell)
     if k_trip[x] <= 0.0 and me_other[1 - x] > params.me_min:

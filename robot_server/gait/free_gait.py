@@ -64,6 +64,12 @@ believes it hovers (``FreeGait.step``: it is pressed down before the other tripo
 A single tick's dropout is a flickering sensor (MuJoCo's contacts on rough ground), not a
 foot in the air."""
 
+_RETRACT_SPEED_MPS = 0.02
+"""[m/s] how fast the body steps back to where a tripod lifted off (``_Transfer.retracting``)."""
+
+_LAND_GRID_M = 0.01
+"""[m] grid over a work volume on which ``_return_to_liftoff`` looks for a landing point."""
+
 
 @dataclass
 class _Transfer:
@@ -88,6 +94,12 @@ class _Transfer:
     """[m] world points the three feet lifted off from (known-good footholds)."""
     search_failed_t: float | None = None
     """[s] since when no foothold has been valid (None: the last search found one)."""
+    liftoff_pose: BodyPose | None = None
+    """The estimated body pose at lift-off."""
+    retracting: bool = False
+    """No foothold, and the lift-off footholds out of reach (the body walked on in phase 1)
+    with the ground within reach forbidden: the body walks back towards ``liftoff_pose``
+    until they are in reach again."""
     returning: bool = False
     """No valid foothold for ``GaitParams.search_patience_s``: the tripod goes back down on
     the footholds it lifted off from, with the body held, so that the robot stands on six
@@ -148,6 +160,10 @@ class FreeGait:
         self._pressed = np.zeros(6)
         """[m] how far each foot has been pressed down since it last landed."""
         self._tr: _Transfer | None = None
+        self._failed_tripod: int | None = None
+        """The tripod whose last transfer went back down on its lift-off footholds."""
+        self._gated = False
+        """The last tick's speed gating held the body for kinematic travel, six feet down."""
         self._last_choice: FootholdChoice | None = None
         self._hip_band: tuple[float, float] | None = None
         self.transfers_started: list[tuple[float, int]] = []
@@ -183,6 +199,7 @@ class FreeGait:
                                           events, touchdowns)
             just_landed = bool(tr.landed.all())
             if just_landed:
+                self._failed_tripod = tr.tripod if tr.returning else None
                 self._tr = tr = None
                 for leg in range(6):
                     self._phase[leg] = LegPhase.SUPPORT
@@ -194,7 +211,8 @@ class FreeGait:
         # down: the feet that just touched must take load before the other tripod goes.
         if tr is None and moving and not just_landed:
             last = self.transfers_started[-1][1] if self.transfers_started else None
-            dec = plan_lift(feet, self._lo, self._hi, v_cmd, w_cmd, spin, p, last)
+            dec = plan_lift(feet, self._lo, self._hi, v_cmd, w_cmd, spin, p, last,
+                            avoid=self._failed_tripod, exhausted=self._gated)
             if dec.tripod is not None:
                 # The tripod that stays presses its hovering feet down first.
                 if not self._press_hovering(1 - dec.tripod, events):
@@ -214,6 +232,11 @@ class FreeGait:
             stop = self._gate(twist, support, dt)
             if stop != StopReason.NONE:
                 twist[[0, 1, 5]] = 0.0
+        self._gated = stop == StopReason.KINEMATIC and self._tr is None
+        if tr is not None and tr.retracting and moving:
+            back = self._retract_twist(tr, sensed.pose, _RETRACT_SPEED_MPS, dt)
+            if self._gate(back, support, dt) == StopReason.NONE:
+                twist = back
         if tr is not None and tr.stage == "move" and not np.any(twist[[0, 1, 5]]):
             self._settle_targets(tr, sensed, events)
         self._vertical_and_level(twist, support, sensed, dt)
@@ -354,6 +377,7 @@ class FreeGait:
         z = self._feet[list(legs), 2]
         tr = _Transfer(tripod=tripod, legs=legs, started=t)
         tr.liftoff_world = sensed.pose.to_world(self._feet[list(legs)])
+        tr.liftoff_pose = sensed.pose
         tr.lift_z = np.minimum(z + self.params.lift_height,
                                self._z_hi[list(legs)] - _Z_MARGIN)
         self._pressed[list(legs)] = 0.0
@@ -413,7 +437,14 @@ class FreeGait:
         return forbidden
 
     def _search(self, tr: _Transfer, sensed: SensedState, v: np.ndarray, w: float,
-                spin: bool, events: list[str], drift: bool = True) -> bool:
+                spin: bool, events: list[str], drift: bool = True,
+                stay: bool = False) -> bool:
+        """Search footholds for the legs of ``tr`` still in the air (``search_footholds``)
+        and set their targets; False when no triple is valid. With ``stay`` each leg may
+        also land back on its lift-off foothold (clipped into its work volume): a zero
+        stride, for a leg whose whole stride band lies in a zone (a middle foot beside an
+        alarm on a sideways walk away from it) — it keeps its foothold while the other two
+        step, and the next transfer finds it room."""
         assert self._feet is not None
         p = self.params
         legs = list(tr.legs)
@@ -427,6 +458,10 @@ class FreeGait:
                 cands.append(self._feet[leg][None].copy())
                 continue
             xy = self._candidates(leg, float(dirs[k]))
+            if stay:
+                back = pose.to_body(tr.liftoff_world[k][None])[:, :2]
+                xy = np.vstack([xy, np.clip(back, self._lo[leg] + 1e-6,
+                                            self._hi[leg] - 1e-6)])
             h, _ = self._ground(pose, xy)
             z = np.clip(h + p.max_descent / 2, self._z_lo[leg], self._z_hi[leg] - _Z_MARGIN)
             cands.append(np.column_stack([xy, z]))
@@ -441,6 +476,12 @@ class FreeGait:
             support_c=speed * float(kin_s.min()), spin=spin, drift=drift,
         )
         choice = search_footholds(problem, p, self._forbidden_fn(pose))
+        if stay and choice.index is not None and (choice.level >= 2 or all(
+                tr.landed[k] or choice.index[k] == len(cands[k]) - 1 for k in range(3))):
+            # A triple that only puts the tripod back where it was, or one whose support
+            # has no kinematic travel: the body would stand still, the tripod lifting again
+            # and again, for good (never a stop: no search failed).
+            return False
         self._last_choice = choice
         if choice.index is None:
             return False
@@ -494,9 +535,12 @@ class FreeGait:
             # landing points, but the candidates and the kinematic travel still follow the
             # commanded motion — a search for a motionless body would rank every triple at
             # C = 0 and could put a foot against its wall.
-            if self._search(tr, sensed, v, w, spin, events, drift=not tr.static):
+            if (self._search(tr, sensed, v, w, spin, events, drift=not tr.static)
+                    or self._search(tr, sensed, v, w, spin, events, drift=not tr.static,
+                                    stay=True)):
                 tr.stage = "move"
                 tr.search_failed_t = None
+                tr.retracting = False
                 for k, leg in enumerate(legs):
                     if not tr.landed[k]:
                         self._phase[leg] = LegPhase.MOVE
@@ -571,14 +615,47 @@ class FreeGait:
     def _return_to_liftoff(self, tr: _Transfer, sensed: SensedState,
                            events: list[str]) -> bool:
         """Send the legs still in the air back to their lift-off footholds (clipped into
-        their work volumes: the body travelled during phase 1). False when one of those
-        points is now forbidden (the legs then keep searching)."""
+        their work volumes: the body travelled during phase 1), or, where such a point now
+        lies in a zone (laid over it while the leg was up), to the nearest point of its work
+        volume that is not forbidden. False when a point is forbidden otherwise (unswept,
+        out of reach) or a leg's whole volume is (the legs then keep searching). Putting the
+        tripod down only adds support: the robot then stands on six feet and may walk back
+        the way it came (the 6 m × 5 m survey, seed 0: a provisional zone laid over a lifted
+        tripod's footholds held it in the air, and every back-out, for good)."""
         idx = [k for k in range(3) if not tr.landed[k]]
         legs = [tr.legs[k] for k in idx]
-        body = sensed.pose.to_body(tr.liftoff_world[idx])[:, :2]
-        body = np.clip(body, self._lo[legs] + 1e-6, self._hi[legs] - 1e-6)
-        if self._forbidden_fn(sensed.pose)(body).any():
+        unclipped = sensed.pose.to_body(tr.liftoff_world[idx])[:, :2]
+        body = np.clip(unclipped, self._lo[legs] + 1e-6, self._hi[legs] - 1e-6)
+        forbidden = self._forbidden_fn(sensed.pose)
+        bad = forbidden(body)
+        out = np.any(np.abs(body - unclipped) > 1e-6, axis=1)
+        if (bad & out).any() and tr.liftoff_pose is not None:
+            # Its lift-off foothold out of reach and the ground it can reach forbidden: walk
+            # the body back the way it came in phase 1 until the foothold is in reach.
+            if not tr.retracting:
+                events.append(f"no valid foothold for {self.params.search_patience_s:.0f} s: "
+                              f"tripod {tr.tripod + 1} out of reach of its lift-off footholds; "
+                              "the body steps back to them")
+            tr.retracting = True
             return False
+        tr.retracting = False
+        _, world = self._ground(sensed.pose, body)
+        if (bad & ~self.terrain.in_safety_disc(world, self.params.placement_margin)).any():
+            # Forbidden for another reason (unswept, out of reach): keep searching — the arm
+            # may sweep it yet. Landing elsewhere at the survey's start put a tripod where
+            # the next one could not lift (the 6 m × 5 m survey, seed 1: stuck for good).
+            return False
+        for j in np.flatnonzero(bad):
+            leg = legs[j]
+            lo, hi = self._lo[leg] + 1e-6, self._hi[leg] - 1e-6
+            gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, _LAND_GRID_M),
+                                 np.arange(lo[1], hi[1] + 1e-9, _LAND_GRID_M))
+            cand = np.column_stack([gx.ravel(), gy.ravel()])
+            ok = ~forbidden(cand)
+            if not ok.any():
+                return False
+            cand = cand[ok]
+            body[j] = cand[np.argmin(np.hypot(*(cand - body[j]).T))]
         h, _ = self._ground(sensed.pose, body)
         z = np.clip(h + self.params.max_descent / 2, self._z_lo[legs],
                     self._z_hi[legs] - _Z_MARGIN)
@@ -589,6 +666,22 @@ class FreeGait:
         events.append(f"no valid foothold for {self.params.search_patience_s:.0f} s: tripod "
                       f"{tr.tripod + 1} returns to the footholds it lifted off from")
         return True
+
+    @staticmethod
+    def _retract_twist(tr: _Transfer, pose: BodyPose, speed: float, dt: float) -> np.ndarray:
+        """The body twist (6,) [body frame] that walks the body back towards its pose at
+        lift-off (``tr.liftoff_pose``) at up to ``speed`` [m/s], turning back at up to
+        ``speed`` / 0.5 m [rad/s]."""
+        assert tr.liftoff_pose is not None
+        q = tr.liftoff_pose
+        d = pose.to_body(np.array([q.x, q.y, pose.z]))[:2]
+        dist = float(np.hypot(*d))
+        twist = np.zeros(6)
+        if dist > 1e-6:
+            twist[0:2] = d / dist * min(speed, dist / dt)
+        yaw = math.remainder(q.yaw - pose.yaw, 2 * math.pi)
+        twist[5] = math.copysign(min(speed / 0.5, abs(yaw) / dt), yaw)
+        return twist
 
     def _gate(self, twist: np.ndarray, support: np.ndarray, dt: float) -> StopReason:
         """Speed gating of 3.8: NONE if the body may move with ``twist`` this period."""

@@ -35,7 +35,12 @@ from robot_server.planning.decomposition import (
     lane_intervals,
     lane_positions,
 )
-from robot_server.planning.footprint import Footprint, start_ground, walk_swept
+from robot_server.planning.footprint import (
+    Footprint,
+    start_ground,
+    step_on_swept,
+    walk_swept,
+)
 from robot_server.planning.path import CoveragePath, Segment, SegmentKind
 from robot_server.planning.routing import TrackRegion, manhattan_route
 from robot_server.planning.survey import max_swath_m
@@ -673,12 +678,22 @@ def _plan_in_lane_frame(problem: _Problem, params: CoverageParams, replan: bool)
     return route
 
 
+STEP_RAYS = 32
+"""Directions ``_step_onto`` tries besides the nearest points of the walkable region."""
+STEP_MAX_M = 1.5
+"""[m] the longest step onto the walkable region ``_step_onto`` tries along a ray."""
+
+
 def _step_onto(problem: _Problem) -> Point2:
     """Where a route from the start (lane frame) enters the walkable region: the start
-    itself when it lies in it, else the nearest point of the nearest part of the region
-    that a straight step reaches without crossing an obstacle or no-go area (a robot stuck
-    in the clearance of a row of zones steps back to its own side, not through the row);
-    the nearest point of all when every step crosses one."""
+    itself when it lies in it, else the nearest of the points where the region's parts
+    come nearest and where rays from the start enter it that a straight step reaches
+    without crossing an obstacle or no-go area (a robot stuck in the clearance of a row of
+    zones steps back to its own side, not through the row) and, with feet and swept ground
+    known (re-planning), whose feet corridor (the feet's reach either side of the step)
+    lies on ground swept already: a robot stuck at a lane end beside a zone backs along its
+    own lane rather than sideways onto unswept ground the sweep gate will not let it walk
+    (the L 8 m × 6 m survey, seed 1, MuJoCo). The nearest point of all when no step does."""
     assert problem.start is not None
     region, s = problem.region, Point(problem.start)
     if region.loose.covers(s):
@@ -686,8 +701,23 @@ def _step_onto(problem: _Problem) -> Point2:
     steps = [nearest_points(g, s)[0] for g in
              sorted(shapely.get_parts(region.region), key=lambda g: g.distance(s))]
     blocked = problem.blocked
-    q = next((q for q in steps
-              if blocked is None or not LineString([s, q]).intersects(blocked)), steps[0])
+    clear = [q for q in steps
+             if blocked is None or not LineString([s, q]).intersects(blocked)]
+    if problem.fp is not None and problem.cleared:
+        swept = shapely.union_all(problem.cleared)
+        for a in np.linspace(0.0, 2 * math.pi, STEP_RAYS, endpoint=False):
+            ray = LineString([s, (s.x + STEP_MAX_M * math.cos(a),
+                                  s.y + STEP_MAX_M * math.sin(a))])
+            hit = ray.intersection(region.region)
+            if hit.is_empty:
+                continue
+            q = nearest_points(hit, s)[0]
+            if blocked is None or not LineString([s, q]).intersects(blocked):
+                clear.append(q)
+        for q in sorted(clear, key=s.distance):
+            if step_on_swept(problem.fp, problem.start, (q.x, q.y), swept):
+                return (q.x, q.y)
+    q = clear[0] if clear else steps[0]
     return (q.x, q.y)
 
 

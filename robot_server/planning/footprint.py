@@ -241,3 +241,23 @@ def start_ground(fp: Footprint, x: float, y: float, yaw: float) -> BaseGeometry:
     """The start footprint [m, world] at pose (x, y, yaw): marked swept when the robot
     starts (``ScanningUnit.mark_start``)."""
     return _pose(fp.stand, x, y, yaw)
+
+
+STEP_UNSWEPT_M = 0.03
+"""[m² per m of step] unswept ground a step's feet corridor may add to what the start's disc
+already has (``step_on_swept``): the raster's ragged rim of a lane's strip, 1.5 cm either
+side (a step sideways off the strip adds ~0.8 m² per m)."""
+
+
+def step_on_swept(fp: Footprint, a: tuple[float, float], b: tuple[float, float],
+                  swept: BaseGeometry) -> bool:
+    """Whether a straight step from ``a`` to ``b`` [m] at any body heading keeps the feet on
+    ``swept`` ground: the corridor of the feet's reach (``obstacle_clearance``, either side)
+    adds at most ``STEP_UNSWEPT_M`` per metre of unswept ground to what the disc at ``a``
+    already has. A step the sweep gate would hold (sideways onto unswept ground: the arm
+    sweeps ahead of the body, not beside it) fails."""
+    reach = fp.obstacle_clearance[0]
+    pa = Point(a)
+    base = pa.buffer(reach).difference(swept).area
+    corridor = shapely.LineString([a, b]).buffer(reach)
+    return corridor.difference(swept).area - base <= STEP_UNSWEPT_M * pa.distance(Point(b))

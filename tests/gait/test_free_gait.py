@@ -165,3 +165,146 @@ def test_the_tripod_that_stays_presses_a_hovering_foot_down_before_the_other_lif
     # 3–4 mm meanwhile.
     assert n_hole == n0 + 23
     assert -0.046 <= feet[leg, 2] - ROBOT.nominal_feet()[leg, 2] < -0.04
+
+
+def test_a_tripod_whose_liftoff_footholds_became_forbidden_lands_on_the_nearest_free_ground():
+    # The 6 m × 5 m survey, seed 0 (kinematic): a provisional zone was laid over where a
+    # lifted tripod's feet had stood, the search found no foothold ahead, and going back to
+    # the lift-off footholds was refused because they were now forbidden: the tripod stayed
+    # in the air and every back-out failed, for good. It now lands on the nearest ground of
+    # each work volume that is not forbidden, and the robot stands on six feet.
+    terrain = TerrainMap()
+    gait = FreeGait(ROBOT, GaitParams(), terrain)
+    pose = BodyPose(0.0, 0.0, ROBOT.standing_height)
+    feet = ROBOT.nominal_feet()
+    dt, laid, events, touchdowns = 0.1, None, [], []
+    for n in range(120):
+        contact = pose.to_world(feet)[:, 2] <= 1e-9
+        out = gait.step(GaitCommand(speed=0.05 if n >= 5 else 0.0),
+                        sensed(n * dt, feet, pose, contact), dt)
+        events += list(out.events)
+        touchdowns += [f for f in out.touchdowns if laid is not None]
+        if laid is None and any(p != LegPhase.SUPPORT for p in out.phases):
+            # Over each lifted leg's volume, all but its rear 6 cm (the body walks on
+            # 3.5 cm in phase 1): no foothold ahead gives travel, the lift-off point is in
+            # the zone.
+            laid = TRIPODS[gait.transfers_started[0][1]]
+            for leg in laid:
+                (x0, _), (y0, y1) = ROBOT.work_volumes[leg].x_range, \
+                    ROBOT.work_volumes[leg].y_range
+                c = pose.to_world(np.array([[x0 + 0.06 + 0.3, 0.5 * (y0 + y1), 0.0]]))[0]
+                terrain.add_forbidden(float(c[0]), float(c[1]), 0.05, 0.3, source="alarm")
+            lifted_from = pose.to_world(feet)[list(laid), :2]
+            assert terrain.forbidden(lifted_from, 0.0).all()
+        v = out.body_velocity
+        pose = BodyPose(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.z + v[2] * dt,
+                        pose.roll + v[3] * dt, pose.pitch + v[4] * dt)
+        feet = out.feet_body
+        if laid is not None and {f.leg for f in touchdowns} >= set(laid):
+            break
+    assert laid is not None
+    assert any("returns to the footholds it lifted off from" in e for e in events), events
+    assert {f.leg for f in touchdowns} >= set(laid), "the tripod never came down"
+    for f in touchdowns:
+        assert not terrain.forbidden(np.array([f.position[:2]]), 0.0).any(), f
+
+
+def test_a_tripod_whose_whole_reach_is_forbidden_steps_the_body_back_to_its_footholds():
+    # The station's stuck journey (a row of alarms across a lane): walking past a zone, a
+    # lifted middle foot found every point of its work volume inside the zone's safety disc
+    # — the body had walked on 2–4 cm in phase 1, so its lift-off foothold was behind the
+    # volume's rear wall — and the tripod stayed in the air for good, the robot stuck at a
+    # spot no re-plan left. Now the body steps back until the lift-off footholds are in
+    # reach again and the tripod lands on them; the robot stands on six feet.
+    terrain = TerrainMap()
+    feet = ROBOT.nominal_feet()
+    first = list(TRIPODS[0])
+    for leg in first:  # at their volumes' rear walls: this tripod lifts first
+        feet[leg, 0] = ROBOT.work_volumes[leg].x_range[0] + 0.005
+    gait = FreeGait(ROBOT, GaitParams(), terrain, initial_feet_body=feet)
+    pose = BodyPose(0.0, 0.0, ROBOT.standing_height)
+    dt, laid, events, lifted_from, x_lift = 0.1, None, [], None, 0.0
+    back = 0.0
+    for n in range(400):
+        contact = pose.to_world(feet)[:, 2] <= 1e-9
+        out = gait.step(GaitCommand(speed=0.05 if n >= 5 else 0.0),
+                        sensed(n * dt, feet, pose, contact), dt)
+        events += list(out.events)
+        if laid is None and any(p != LegPhase.SUPPORT for p in out.phases):
+            laid = first
+            assert list(TRIPODS[gait.transfers_started[0][1]]) == first
+            lifted_from = pose.to_world(feet)[laid, :2]
+            x_lift = pose.x
+            # Small discs on a 4 cm grid over each lifted leg's volume from 2 cm ahead of
+            # its foothold (the body walks on more than that in phase 1) to beyond its
+            # front: the foothold, behind, stays free.
+            for leg in laid:
+                wv = ROBOT.work_volumes[leg]
+                for x in np.arange(wv.x_range[0] + 0.045, wv.x_range[1] + 0.1, 0.04):
+                    for y in np.arange(wv.y_range[0] - 0.04, wv.y_range[1] + 0.0401, 0.04):
+                        terrain.add_forbidden(pose.x + x, pose.y + y, 0.01, 0.03)
+            assert not terrain.forbidden(lifted_from, 0.005).any()
+        v = out.body_velocity
+        if laid is not None and v[0] < 0:
+            back += -v[0] * dt
+        pose = BodyPose(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.z + v[2] * dt,
+                        pose.roll + v[3] * dt, pose.pitch + v[4] * dt)
+        feet = out.feet_body
+        if laid is not None and all(p == LegPhase.SUPPORT for p in out.phases):
+            break
+    assert laid is not None and lifted_from is not None
+    assert any("out of reach of its lift-off footholds" in e for e in events), events
+    assert all(p == LegPhase.SUPPORT for p in gait.phases), "the tripod never came down"
+    assert back > 0.01  # the body stepped back ...
+    assert pose.x <= x_lift + 0.02  # ... to within reach of where the tripod lifted off
+    # Down at (or, once free ground is in reach, just ahead of) its own footholds.
+    down = pose.to_world(feet)[laid, :2]
+    assert np.all(np.hypot(*(down - lifted_from).T) < 0.015), (down, lifted_from)
+    assert not terrain.forbidden(down, 0.0).any()
+
+
+def test_a_leg_whose_stride_band_is_forbidden_keeps_its_foothold_while_the_others_step():
+    # A middle foot beside an alarm, on a walk away from it: every landing point of its
+    # stride lay in the zone's safety disc, but where it stood was free. The search found no
+    # triple, the tripod went back down and lifted again, for good. Now that leg may land
+    # back on its foothold (a zero stride) while the other two step, and the body walks on.
+    terrain = TerrainMap()
+    dt, laid, events, touchdowns, leg, home = 0.1, None, [], [], 3, None
+    feet = ROBOT.nominal_feet()
+    feet[leg, :2] += (0.031, 0.023)  # off the candidates' pattern
+    gait = FreeGait(ROBOT, GaitParams(), terrain, initial_feet_body=feet)
+    pose = BodyPose(0.0, 0.0, ROBOT.standing_height)
+    for n in range(200):
+        contact = pose.to_world(feet)[:, 2] <= 1e-9
+        out = gait.step(GaitCommand(speed=0.05 if n >= 5 else 0.0),
+                        sensed(n * dt, feet, pose, contact), dt)
+        events += list(out.events)
+        if laid is not None:
+            touchdowns += list(out.touchdowns)
+        if laid is None and any(p != LegPhase.SUPPORT for p in out.phases):
+            laid = list(TRIPODS[gait.transfers_started[0][1]])
+            assert leg in laid
+            home = pose.to_world(feet)[leg, :2]
+            # Small discs on a 4 cm grid over the middle leg's volume and beyond, but for
+            # a hole of 5 mm around its foothold.
+            wv = ROBOT.work_volumes[leg]
+            for x in np.arange(wv.x_range[0] - 0.1, wv.x_range[1] + 0.1001, 0.02):
+                for y in np.arange(wv.y_range[0] - 0.04, wv.y_range[1] + 0.0401, 0.02):
+                    c = pose.to_world(np.array([[x, y, 0.0]]))[0, :2]
+                    if np.hypot(*(c - home)) > 0.04:
+                        terrain.add_forbidden(float(c[0]), float(c[1]), 0.01, 0.03)
+            assert not terrain.forbidden(home[None], 0.005).any()
+        v = out.body_velocity
+        pose = BodyPose(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.z + v[2] * dt,
+                        pose.roll + v[3] * dt, pose.pitch + v[4] * dt)
+        feet = out.feet_body
+        if laid is not None and {f.leg for f in touchdowns} >= set(laid):
+            break
+    assert laid is not None and home is not None
+    assert not any("returns to the footholds" in e for e in events), events
+    down = {f.leg: np.asarray(f.position[:2]) for f in touchdowns}
+    assert set(down) >= set(laid), "the tripod never came down"
+    assert np.hypot(*(down[leg] - home)) < 0.02  # back on its own foothold
+    for other in set(laid) - {leg}:
+        assert down[other][0] - pose.x > ROBOT.work_volumes[other].x_range[0] + 0.1
+    assert not terrain.forbidden(np.array(list(down.values())), 0.0).any()

@@ -15,12 +15,14 @@ from shapely.geometry import LineString, Polygon, box
 from robot_server.planning import (
     CoverageParams,
     CoveragePath,
+    Segment,
     SegmentKind,
     coverage_fraction,
     plan_coverage,
     replan_coverage,
     swept_area,
 )
+from robot_server.planning.footprint import Footprint
 
 SWATH = 0.75  # EXP-4 swath [m] (thesis 7.5.2: connectors of 0.750 m)
 
@@ -242,6 +244,26 @@ def test_replan_covers_every_cell_not_yet_swept() -> None:
     track = LineString(again.points)
     assert track.distance(new_obstacle) >= SWATH / 2 - 1e-6
 
+
+
+def test_a_replan_from_a_zones_clearance_steps_back_along_the_swept_lane() -> None:
+    # Stuck at a lane's end beside a zone (the L 8 m × 6 m survey, seed 1, MuJoCo): the
+    # nearest walkable point lay sideways, over the unswept band between this lane and the
+    # swept ground below, and the sweep gate would not let the feet go there. The step onto
+    # the walkable region goes back along the lane the robot swept instead.
+    field = [(0, 0), (6, 0), (6, 5), (0, 5)]
+    swept = shapely.union_all([box(0, 0, 6, 2.3), box(0, 3.0, 4.57, 4.3)])
+    zone = shapely.Point(3.65, 4.2).buffer(0.235, quad_segs=8)
+    prev = CoveragePath((Segment((0.5, 3.65), (3.6, 3.65)),), swath_m=0.75, angle=0.0)
+    path = replan_coverage(field, prev, swept=swept, start=(3.6, 3.65),
+                           new_obstacles=[list(zone.exterior.coords)[:-1]],
+                           params=CoverageParams(swath_m=0.75))
+    first = path.segments[0]
+    assert first.start == (3.6, 3.65)
+    assert first.end[0] < 3.6 - 0.3 and first.end[1] == pytest.approx(3.65, abs=0.02)
+    reach = Footprint.silo6().obstacle_clearance[0]
+    corridor = LineString([first.start, first.end]).buffer(reach)
+    assert corridor.difference(swept).area < corridor.area * 0.05
 
 def test_replan_when_all_swept_is_empty() -> None:
     field = box(0, 0, 4, 3)

@@ -62,7 +62,7 @@ L_FIELD = [[0, 0], [8, 0], [8, 3], [4, 3], [4, 6], [0, 6]]
 ])
 @pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
 def test_mines_beside_lanes_at_lane_ends_and_in_turns_end_in_detours_or_remnants(
-        request: pytest.FixtureRequest, tmp_path: Path, field: list, seed: int,
+        tmp_path: Path, field: list, seed: int,
         backend: str) -> None:
     """Issue 13's acceptance with mines where they hurt (``survey_fields.hurting_scenario``):
     the survey ends ``mission_complete`` — around each alarm by a detour, a re-plan or a
@@ -71,14 +71,6 @@ def test_mines_beside_lanes_at_lane_ends_and_in_turns_end_in_detours_or_remnants
     tables)."""
     from survey_fields import hurting_scenario
 
-    if backend == "mujoco" and field == L_FIELD and seed == 1:
-        # 12-24 (passed at d1a4aa3, fails since b5da37b/9eb7951): an object seen only at pass
-        # ends keeps a 0.2 m provisional zone 0.58 m from a lane-end turn at the L's inner
-        # corner; the spin stops with the body turned 34°, a leg with no foothold, no way on
-        # works from there (stalled at 1,379 s). Re-planning before the turn (tried) stuck
-        # the same way on the new plan's first spin. docs/coverage.md, "Mines where they hurt".
-        request.applymarker(pytest.mark.xfail(reason="spins beside a kept 0.2 m zone at "
-                                                     "the L's inner corner", strict=False))
     sc, _ = hurting_scenario(field, 0.75, seed)
     sc["backend"] = backend
     s = run_scenario(parse_scenario(sc), tmp_path / "run", progress=False, plots=False)

@@ -5,6 +5,8 @@ has nothing left, so the robot waits for its operator instead of re-planning for
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import shapely
@@ -12,7 +14,7 @@ import shapely
 from protocol import messages as m
 from robot_server.missions import TrackedMission, load_mission
 from robot_server.model import SILO6
-from robot_server.planning.path import Segment
+from robot_server.planning.path import CoveragePath, Segment, SegmentKind
 from robot_server.tracking import TrackingParams
 
 FIELD = [(0.0, 0.0), (6.0, 0.0), (6.0, 5.0), (0.0, 5.0)]
@@ -243,3 +245,107 @@ def test_zones_that_stopped_the_robot_stay_no_go_for_later_replans() -> None:
     # From the second end no plan crosses the row again (before: one through its first end).
     second = [t for t in texts[1:] if t is not None]
     assert all("z0" in t and "z11" in t for t in second), texts
+
+
+def test_a_robot_stuck_mid_spin_beside_a_zone_turns_back_then_backs_out_along_its_lane():
+    # The L 8 m × 6 m survey, seed 1 (MuJoCo): at a lane's end an object seen only at pass
+    # ends kept a zone 0.65 m from the body; the spin towards the next lane stopped 34° in
+    # with a leg's whole work volume in it, and every plan from there began by spinning or
+    # by walking back turned, which found no foothold. Where no spin is free it backs out
+    # along its own track, after turning back in place to the heading it walked in with
+    # (its feet retrace the footholds they had).
+    mis, lane, s = on_first_lane()
+    h = np.array([np.cos(s.heading), np.sin(s.heading)])
+    for u in np.arange(0.0, 2.01, 0.05):
+        p = np.asarray(s.start) + u * h
+        mis.step(float(p[0]), float(p[1]), s.heading, 0.1)
+    x, y = (float(v) for v in np.asarray(s.start) + 2.0 * h)
+    turned = s.heading + 0.6
+    for _ in range(20):  # spinning in place lays no trail point
+        mis.step(x, y, turned, 0.1)
+    right = np.array([h[1], -h[0]])  # towards the next lane, not swept yet
+    zx, zy = np.array([x, y]) + 0.65 * right
+    zone = m.ForbiddenZone(x=float(zx), y=float(zy), radius=0.2, safety_radius=0.235,
+                           source="alarm", id="z65")
+    # The arm's strip of the lane walked, reaching 0.9 m ahead of the body.
+    lane_strip = shapely.LineString([s.start, np.array([x, y]) + 0.9 * h]).buffer(
+        0.64, cap_style="flat")
+    swept = lambda xy: shapely.contains_xy(lane_strip, np.asarray(xy)[..., 0],  # noqa: E731
+                                           np.asarray(xy)[..., 1])
+    text = mis.recover(x, y, [zone], ROBOT, swept)
+    assert text is not None and text.startswith("backed out"), text
+    first = mis.path.segments[0]
+    assert first.kind.value == "detour" and np.allclose(first.start, (x, y))
+    assert mis.tracker.hold_heading == pytest.approx(s.heading)
+    out = mis.tracker.step(x, y, turned, 0.1)
+    assert out.command.mode.value == "spin" and out.command.yaw_rate < 0  # back, first
+    # Back along the lane it walked (swept), not sideways off it.
+    d = np.asarray(first.end) - (x, y)
+    assert np.dot(d, h) < -0.3 and abs(np.dot(d, right)) < 0.05
+    # A plain re-plan (not along its trail) keeps the heading the body has.
+    mis._replan(x, y, [zone], swept)
+    assert mis.tracker.hold_heading is None
+
+
+def test_a_robot_hemmed_in_where_it_cannot_turn_backs_out_to_where_it_can_first():
+    # The 6 m × 5 m survey, seed 0 (kinematic): on a lane with alarms beside it ahead and
+    # unswept ground on its other side, every plan from where it stood began with a spin
+    # into a zone or a walk sideways onto ground the sweep gate holds (eight stops at one
+    # spot). It backs along its own track to the first spot where a spin clears every
+    # zone, and plans the rest from there.
+    mis, lane, s = on_first_lane()
+    h = np.array([np.cos(s.heading), np.sin(s.heading)])
+    for u in np.arange(0.0, 2.51, 0.05):
+        p = np.asarray(s.start) + u * h
+        mis.step(float(p[0]), float(p[1]), s.heading, 0.1)
+    x, y = (float(v) for v in np.asarray(s.start) + 2.5 * h)
+    right = np.array([h[1], -h[0]])
+    zones = [m.ForbiddenZone(x=float(q[0]), y=float(q[1]), radius=0.2, safety_radius=0.235,
+                             source="alarm", id=f"z{k}")
+             for k, q in enumerate([np.array([x, y]) + 0.55 * right + 0.1 * h,
+                                    np.array([x, y]) + 0.6 * right + 0.4 * h])]
+    free = mis._spin_free(zones)
+    assert not free(x, y)
+    lane_strip = shapely.LineString([s.start, np.array([x, y]) + 0.9 * h]).buffer(
+        0.64, cap_style="flat")
+    swept = lambda xy: shapely.contains_xy(lane_strip, np.asarray(xy)[..., 0],  # noqa: E731
+                                           np.asarray(xy)[..., 1])
+    text = mis.recover(x, y, zones, ROBOT, swept)
+    assert text is not None and text.startswith("backed out"), text
+    legs = [q for q in mis.path.segments]
+    back = [q for q in legs[:next(i for i, q in enumerate(legs) if q.kind.value != "detour")]]
+    assert back and np.allclose(back[0].start, (x, y))
+    end = back[-1].end
+    assert free(*end)  # it can turn there
+    d = np.asarray(end) - (x, y)
+    assert np.dot(d, h) < -0.25 and abs(np.dot(d, right)) < 0.05  # back along its lane
+    # A zone straddled under the body does not hold a spin.
+    under = m.ForbiddenZone(x=x, y=y, radius=0.1, safety_radius=0.2, source="alarm", id="u")
+    assert mis._spin_free([under])(x, y)
+
+
+def test_a_first_leg_from_where_a_spin_hits_a_zone_is_walked_unturned_until_it_can_turn():
+    mis = mission()
+    zone = m.ForbiddenZone(x=0.2, y=0.7, radius=0.2, safety_radius=0.235, source="alarm",
+                           id="z1")
+    free = mis._spin_free([zone])
+    first = Segment((0.0, 0.0), (2.0, 0.0), SegmentKind.TRANSIT)
+    path = CoveragePath((first, Segment((2.0, 0.0), (2.0, 1.0), SegmentKind.SWEEP)))
+    out = TrackedMission._back_off(path, math.pi / 2, free).segments
+    assert [q.kind.value for q in out] == ["detour", "transit", "sweep"]
+    q = out[0].end
+    assert free(*q) and not free(q[0] - 0.02, q[1])  # the first spot it can turn
+    assert out[1].end == (2.0, 0.0)
+    # Where it can turn, the plan is left as it is; a leg back along its track is walked
+    # backwards whole.
+    assert TrackedMission._back_off(path, math.pi / 2, lambda px, py: True) is path
+    assert TrackedMission._back_off(path, math.pi, free).segments[0].kind.value == "detour"
+    assert TrackedMission._back_off(path, math.pi, free).segments[0].end == (2.0, 0.0)
+    # Walked unturned only over swept ground: sideways onto unswept ground is a walk the
+    # sweep gate holds (the station's Re-plan from here beside a row of alarms: the robot
+    # never moved), so the leg then spins where it starts, as planned.
+    lane = shapely.box(-1.0, -0.7, 3.0, 0.7)
+    assert TrackedMission._back_off(path, math.pi / 2, free, lane).segments[0].kind.value \
+        == "detour"
+    assert TrackedMission._back_off(path, math.pi / 2, free, shapely.box(-1.0, -0.7, 0.1, 0.7)
+                                    ) is path

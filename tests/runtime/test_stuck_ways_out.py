@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import math
 
+import msgspec
 import numpy as np
+import pytest
 
 from robot_server.gait.types import GaitCommand
-from robot_server.missions import TrackedMission
+from robot_server.missions import TrackedMission, load_mission
 from robot_server.safety import Reason, SafetyState
-from sim.run import prepare
+from sim.run import mission_request, prepare
 from sim.scenario import parse_scenario
 
 WALL_X = 2.3
@@ -150,3 +152,58 @@ def test_a_robot_waiting_beside_provisional_zones_goes_on_once_they_are_withdraw
     r = tick_until(run, lambda r: r.safety.state is SafetyState.MISSION, 1.0, "resumed")
     assert any("withdrawn: resuming" in e.text for e in r.events)
     tick_until(run, lambda r: r.frame.truth.x > WALL_X + 1.2, 300.0, "walking past the wall")
+
+
+ROW_X = 2.0
+ROW_Y = [0.45 * k for k in range(7)]
+
+
+@pytest.mark.parametrize("drive_out_m", [0.15, 0.17, 0.22])
+def test_the_station_journey_frees_the_robot_each_way_wherever_it_stops(drive_out_m: float):
+    # tests/ui/test_browser_stuck.py in batch, without the browser: the demo field, the
+    # station's plan (margin 0.375 m, lanes along x), a row of alarms across it; stuck at
+    # the row, driven out by hand ``drive_out_m`` (the browser drives out "0.15 m or more"),
+    # resumed, stuck again, the blocking zones released, resumed past the row, stuck at the
+    # rest of the row on the next lane and freed by *Re-plan from here*. Where the robot
+    # stops at the rest of the row changes by centimetres with the drive-out (a chaotic
+    # walk); from some of those spots a middle foot had no free ground in reach and the
+    # re-plan stuck again at once (the browser test: 3 runs of 4).
+    sc = {**scenario({"type": "coverage", "swath_m": 0.75},
+                     field=[[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]],
+                     start=(-0.4, 0.375, 0.0)),
+          "duration_s": 3600, "tracking": {"own_recoveries": 0}}
+    run = prepare(parse_scenario(sc), start_mission=False)
+    req = mission_request(parse_scenario(sc))
+    req = msgspec.structs.replace(req, mission=msgspec.structs.replace(
+        req.mission, angle_deg=0.0, headland_m=0.375))
+    x, y, _ = run.loop.pose()
+    run.loop.load_mission(load_mission(req, (x, y), run.hardware.config.tracking))
+    run.loop.start()
+    row = [run.loop.terrain.add_forbidden(ROW_X, y, 0.1, 0.35, source="alarm",
+                                          alarm_id=f"row-{k}").id
+           for k, y in enumerate(ROW_Y)]
+    rec, _ = stuck_waiting(run)
+    x_stuck = rec.frame.truth.x
+    assert x_stuck < ROW_X - 0.35
+    # 1. Driven out by hand, back along its track (crab 180°), then resumed.
+    back = GaitCommand(crab_angle=math.pi, speed=0.01, yaw_rate=0.0)
+    while run.loop.step().frame.truth.x > x_stuck - drive_out_m:
+        run.loop.teleop(back)
+    tick_until(run, lambda r: r.safety.state is not SafetyState.TELEOP, 5.0, "deadman stop")
+    run.loop.resume()
+    stuck_waiting(run)
+    # 2. The blocking zones released (their alarms marked false): on through the row.
+    blocking = [z.id for z in run.loop.blocking_zones()]
+    assert blocking and set(blocking) <= set(row)
+    run.loop.release_zones(zone_ids=blocking)
+    run.loop.resume()
+    tick_until(run, lambda r: r.frame.truth.x > ROW_X + 0.5, 600.0, "past the row")
+    # 3. Stuck at the rest of the row on the next lane: Re-plan from here, and on it goes.
+    stuck_waiting(run)
+    rest = [z.id for z in run.loop.blocking_zones()]
+    assert rest and not set(rest) & set(blocking)
+    assert run.loop.replan().startswith("re-planned")
+    run.loop.resume()
+    x0, y0, _ = run.loop.pose()
+    tick_until(run, lambda r: math.hypot(r.frame.truth.x - x0, r.frame.truth.y - y0) > 0.3,
+               120.0, "walking on 0.3 m after the re-plan")

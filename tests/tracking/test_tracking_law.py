@@ -167,6 +167,29 @@ def test_crab_connector_keeps_walking_while_turning() -> None:
     assert spin.command.mode is GaitMode.SPIN and spin.command.speed == 0.0
 
 
+
+def test_a_back_out_turns_back_in_place_to_the_heading_it_walked_in_with() -> None:
+    # Stuck 34° into a spin beside a zone (the L 8 m × 6 m survey, seed 1, MuJoCo): the
+    # re-plan backs out west along the lane it walked east on. With the heading it walked in
+    # with held, it turns back in place first (its feet retrace the footholds they had),
+    # then walks backwards (α = 180°) without turning.
+    path = CoveragePath((
+        Segment((3.6, 4.6), (2.8, 4.6), SegmentKind.DETOUR),
+        Segment((2.8, 4.6), (2.8, 5.4), SegmentKind.TRANSIT),
+    ))
+    tr = PathTracker(path, P, hold_heading=0.0)
+    out = tr.step(3.6, 4.6, 0.6, DT)
+    assert out.command.mode is GaitMode.SPIN and out.command.speed == 0.0
+    assert out.command.yaw_rate == pytest.approx(-0.08)  # back towards 0, at the limit
+    out = tr.step(3.6, 4.6, 0.01, DT)
+    assert out.command.mode is GaitMode.CRAB and out.command.speed == P.speed
+    assert abs(out.command.crab_angle) == pytest.approx(math.pi - 0.01, abs=1e-3)
+    # Once it walks, a heading error does not stop it to spin again (a detour never spins).
+    assert tr.step(3.5, 4.6, 0.1, DT).command.mode is GaitMode.CRAB
+    # Without a held heading the back-out keeps the heading the body has.
+    out = PathTracker(path, P).step(3.6, 4.6, 0.6, DT)
+    assert out.command.mode is GaitMode.CRAB and out.command.yaw_rate == pytest.approx(0.0)
+
 @pytest.mark.parametrize(
     ("field", "value", "name"),
     [
