@@ -32,6 +32,13 @@ def sensed(t: float, feet: np.ndarray, pose: BodyPose | None = None,
                        feet_body=feet, contact=np.ones(6, bool) if contact is None else contact)
 
 
+def carried(pose: BodyPose, v: tuple, dt: float) -> BodyPose:
+    """``pose`` after ``dt`` [s] of the body twist ``v`` the gait applied (yaw held: these
+    tests walk straight)."""
+    return BodyPose(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.z + v[2] * dt,
+                    pose.roll + v[3] * dt, pose.pitch + v[4] * dt)
+
+
 def test_bad_input_is_rejected_with_a_clear_error() -> None:
     gait = FreeGait(ROBOT, GaitParams(), TerrainMap())
     feet = ROBOT.nominal_feet()
@@ -134,8 +141,7 @@ def _lift_off(dip: tuple[int, float] | None, flicker: int | None = None,
         if any(p != LegPhase.SUPPORT for p in out.phases):
             return n, gait.transfers_started[0][1], events, feet
         v = out.body_velocity  # the body moves as the gait asks (height and levelling too)
-        pose = BodyPose(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.z + v[2] * dt,
-                        pose.roll + v[3] * dt, pose.pitch + v[4] * dt)
+        pose = carried(pose, v, dt)
         feet = out.feet_body
     raise AssertionError("no lift-off in 20 s")
 
@@ -197,8 +203,7 @@ def test_a_tripod_whose_liftoff_footholds_became_forbidden_lands_on_the_nearest_
             lifted_from = pose.to_world(feet)[list(laid), :2]
             assert terrain.forbidden(lifted_from, 0.0).all()
         v = out.body_velocity
-        pose = BodyPose(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.z + v[2] * dt,
-                        pose.roll + v[3] * dt, pose.pitch + v[4] * dt)
+        pose = carried(pose, v, dt)
         feet = out.feet_body
         if laid is not None and {f.leg for f in touchdowns} >= set(laid):
             break
@@ -247,8 +252,7 @@ def test_a_tripod_whose_whole_reach_is_forbidden_steps_the_body_back_to_its_foot
         v = out.body_velocity
         if laid is not None and v[0] < 0:
             back += -v[0] * dt
-        pose = BodyPose(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.z + v[2] * dt,
-                        pose.roll + v[3] * dt, pose.pitch + v[4] * dt)
+        pose = carried(pose, v, dt)
         feet = out.feet_body
         if laid is not None and all(p == LegPhase.SUPPORT for p in out.phases):
             break
@@ -295,8 +299,7 @@ def test_a_leg_whose_stride_band_is_forbidden_keeps_its_foothold_while_the_other
                         terrain.add_forbidden(float(c[0]), float(c[1]), 0.01, 0.03)
             assert not terrain.forbidden(home[None], 0.005).any()
         v = out.body_velocity
-        pose = BodyPose(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.z + v[2] * dt,
-                        pose.roll + v[3] * dt, pose.pitch + v[4] * dt)
+        pose = carried(pose, v, dt)
         feet = out.feet_body
         if laid is not None and {f.leg for f in touchdowns} >= set(laid):
             break

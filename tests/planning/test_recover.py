@@ -37,6 +37,17 @@ def on_first_lane() -> tuple[TrackedMission, int, Segment]:
     return mis, lane, mis.path.segments[lane]
 
 
+def walk_lane(mis: TrackedMission, lane: Segment, dist: float) -> tuple[float, float]:
+    """Step ``mis`` along ``lane`` from its start every 5 cm for ``dist`` [m] (its trail laid
+    as the body walked); where it stands then (x, y) [m]."""
+    h = np.array([np.cos(lane.heading), np.sin(lane.heading)])
+    for u in np.arange(0.0, dist + 0.01, 0.05):
+        p = np.asarray(lane.start) + u * h
+        mis.step(float(p[0]), float(p[1]), lane.heading, 0.1)
+    x, y = np.asarray(lane.start) + dist * h
+    return float(x), float(y)
+
+
 def swept_below(y0: float):
     """A swept-ground map: everything south of ``y0`` [m] swept."""
     return lambda xy: np.asarray(xy)[..., 1] < y0
@@ -175,11 +186,8 @@ def test_a_robot_a_replan_did_not_free_backs_out_first_and_gives_up_ahead_of_whe
     # step the gait could not take from that stance; the robot stood there 60 s, then waited
     # for its operator. After one re-plan from here it now backs out over its own track first.
     mis, lane, s = on_first_lane()
+    x, y = walk_lane(mis, s, 2.0)
     h = np.array([np.cos(s.heading), np.sin(s.heading)])
-    for u in np.arange(0.0, 2.01, 0.05):
-        p = np.asarray(s.start) + u * h
-        mis.step(float(p[0]), float(p[1]), s.heading, 0.1)
-    x, y = (float(v) for v in np.asarray(s.start) + 2.0 * h)
     texts = [mis.recover(x, y, [], ROBOT, swept_below(y)) for _ in range(5)]
     first_back = next(i for i, t in enumerate(texts) if t and t.startswith("backed out"))
     assert first_back == TrackedMission.MAX_TRIES_HERE + 1, texts
@@ -255,11 +263,8 @@ def test_a_robot_stuck_mid_spin_beside_a_zone_turns_back_then_backs_out_along_it
     # along its own track, after turning back in place to the heading it walked in with
     # (its feet retrace the footholds they had).
     mis, lane, s = on_first_lane()
+    x, y = walk_lane(mis, s, 2.0)
     h = np.array([np.cos(s.heading), np.sin(s.heading)])
-    for u in np.arange(0.0, 2.01, 0.05):
-        p = np.asarray(s.start) + u * h
-        mis.step(float(p[0]), float(p[1]), s.heading, 0.1)
-    x, y = (float(v) for v in np.asarray(s.start) + 2.0 * h)
     turned = s.heading + 0.6
     for _ in range(20):  # spinning in place lays no trail point
         mis.step(x, y, turned, 0.1)
