@@ -349,12 +349,13 @@ class TrackedMission(Mission):
         as far back as where a spin clears every zone (``_spin_free``). The zones around
         where it was stuck stay no-go for the plans from there (``_blocked_by``)."""
         self._blocked_by |= {z.id for z in zones if math.hypot(z.x - x, z.y - y) < self.NEAR_M}
+        spin_free = self._spin_free(zones)
         for dist in self.RETREAT_M:
             back = self._walked_back(x, y, dist)
             if not back or math.dist(back[-1], (x, y)) < 0.25:
                 continue
             bx, by = back[-1]
-            if spin_clear and not self._spin_free(zones)(bx, by):
+            if spin_clear and not spin_free(bx, by):
                 continue
             text = self._replan(bx, by, zones, swept, give_up=give_up, heading=heading,
                                 via=[(x, y), *back])
@@ -502,13 +503,17 @@ class TrackedMission(Mission):
             math.dist(q.start, r.start) <= cls.SAME_PLAN_M
             and math.dist(q.end, r.end) <= cls.SAME_PLAN_M for q, r in zip(a, b, strict=True))
 
+    def _footprint(self) -> Footprint:
+        """The feet and arm model the mission plans with (SILO6's defaults without one)."""
+        return (self.coverage.footprint if self.coverage is not None else None) \
+            or _silo6_footprint()
+
     def _spin_annulus_m(self) -> tuple[float, float]:
         """(inner, outer) [m]: how near to and how far from the body centre a spin in place
         may put a foot (its radius included). Outer: ``Footprint.obstacle_clearance``, the
         distance the planner keeps its track from a no-go edge; inner: the work volumes'
         nearest point (a zone under the body, straddled, does not hold a spin)."""
-        fp = (self.coverage.footprint if self.coverage is not None else None) \
-            or _silo6_footprint()
+        fp = self._footprint()
         inner = min(shapely.Point(0.0, 0.0).distance(leg) for leg in fp.walk_legs)
         return max(0.0, inner - fp.foot_radius_m), fp.obstacle_clearance[0]
 
@@ -528,8 +533,7 @@ class TrackedMission(Mission):
     SPIN_PROBE_M = 0.02
     """[m] spacing of the points along a plan's first leg probed for a spin clear of zones."""
 
-    @classmethod
-    def _back_off(cls, path: CoveragePath, heading: float,
+    def _back_off(self, path: CoveragePath, heading: float,
                   spin_free: Callable[[float, float], bool] | None = None,
                   swept: shapely.Geometry | None = None) -> CoveragePath:
         """A re-plan that starts by going back along the body's own (swept) track walks that
@@ -553,8 +557,8 @@ class TrackedMission(Mission):
         if spin_free is None or spin_free(*first.start):
             return path
         c, s = math.cos(first.heading), math.sin(first.heading)
-        for u in np.arange(cls.SPIN_PROBE_M, first.length - cls.SPIN_PROBE_M,
-                           cls.SPIN_PROBE_M):
+        for u in np.arange(self.SPIN_PROBE_M, first.length - self.SPIN_PROBE_M,
+                           self.SPIN_PROBE_M):
             q = (first.start[0] + u * c, first.start[1] + u * s)
             if spin_free(*q):
                 pieces = [Segment(first.start, q, SegmentKind.DETOUR),
@@ -562,7 +566,7 @@ class TrackedMission(Mission):
                 break
         else:
             q, pieces = first.end, [Segment(first.start, first.end, SegmentKind.DETOUR)]
-        if swept is not None and not step_on_swept(_silo6_footprint(), first.start, q, swept):
+        if swept is not None and not step_on_swept(self._footprint(), first.start, q, swept):
             return path
         segs[0:1] = pieces
         return CoveragePath(tuple(segs), swath_m=path.swath_m, angle=path.angle)

@@ -459,9 +459,7 @@ class FreeGait:
                 continue
             xy = self._candidates(leg, float(dirs[k]))
             if stay:
-                back = pose.to_body(tr.liftoff_world[k][None])[:, :2]
-                xy = np.vstack([xy, np.clip(back, self._lo[leg] + 1e-6,
-                                            self._hi[leg] - 1e-6)])
+                xy = np.vstack([xy, self._liftoff_in_reach(tr, pose, [k])[1]])
             h, _ = self._ground(pose, xy)
             z = np.clip(h + p.max_descent / 2, self._z_lo[leg], self._z_hi[leg] - _Z_MARGIN)
             cands.append(np.column_stack([xy, z]))
@@ -624,8 +622,7 @@ class FreeGait:
         tripod's footholds held it in the air, and every back-out, for good)."""
         idx = [k for k in range(3) if not tr.landed[k]]
         legs = [tr.legs[k] for k in idx]
-        unclipped = sensed.pose.to_body(tr.liftoff_world[idx])[:, :2]
-        body = np.clip(unclipped, self._lo[legs] + 1e-6, self._hi[legs] - 1e-6)
+        unclipped, body = self._liftoff_in_reach(tr, sensed.pose, idx)
         forbidden = self._forbidden_fn(sensed.pose)
         bad = forbidden(body)
         out = np.any(np.abs(body - unclipped) > 1e-6, axis=1)
@@ -666,6 +663,15 @@ class FreeGait:
         events.append(f"no valid foothold for {self.params.search_patience_s:.0f} s: tripod "
                       f"{tr.tripod + 1} returns to the footholds it lifted off from")
         return True
+
+    def _liftoff_in_reach(self, tr: _Transfer, pose: BodyPose,
+                          idx: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """The lift-off footholds of ``tr``'s legs ``idx`` (0–2) in the body frame at
+        ``pose`` (k, 2) [m], and the same clipped into their work volumes (the body travels
+        during phase 1)."""
+        legs = [tr.legs[k] for k in idx]
+        body = pose.to_body(tr.liftoff_world[idx])[:, :2]
+        return body, np.clip(body, self._lo[legs] + 1e-6, self._hi[legs] - 1e-6)
 
     @staticmethod
     def _retract_twist(tr: _Transfer, pose: BodyPose, speed: float, dt: float) -> np.ndarray:

@@ -700,20 +700,19 @@ def _step_onto(problem: _Problem) -> Point2:
         return problem.start
     steps = [nearest_points(g, s)[0] for g in
              sorted(shapely.get_parts(region.region), key=lambda g: g.distance(s))]
-    blocked = problem.blocked
-    clear = [q for q in steps
-             if blocked is None or not LineString([s, q]).intersects(blocked)]
-    if problem.fp is not None and problem.cleared:
-        swept = shapely.union_all(problem.cleared)
+    on_swept = problem.fp is not None and bool(problem.cleared)
+    if on_swept:
         for a in np.linspace(0.0, 2 * math.pi, STEP_RAYS, endpoint=False):
             ray = LineString([s, (s.x + STEP_MAX_M * math.cos(a),
                                   s.y + STEP_MAX_M * math.sin(a))])
             hit = ray.intersection(region.region)
-            if hit.is_empty:
-                continue
-            q = nearest_points(hit, s)[0]
-            if blocked is None or not LineString([s, q]).intersects(blocked):
-                clear.append(q)
+            if not hit.is_empty:
+                steps.append(nearest_points(hit, s)[0])
+    blocked = problem.blocked
+    clear = [q for q in steps
+             if blocked is None or not LineString([s, q]).intersects(blocked)]
+    if on_swept:
+        swept = shapely.union_all(problem.cleared)
         for q in sorted(clear, key=s.distance):
             if step_on_swept(problem.fp, problem.start, (q.x, q.y), swept):
                 return (q.x, q.y)

@@ -48,6 +48,16 @@ def walk_lane(mis: TrackedMission, lane: Segment, dist: float) -> tuple[float, f
     return float(x), float(y)
 
 
+def lane_swept(lane: Segment, x: float, y: float):
+    """A swept-ground map: the arm's strip (0.64 m either side) of ``lane`` walked from its
+    start to (x, y) [m], reaching 0.9 m ahead of the body."""
+    h = np.array([np.cos(lane.heading), np.sin(lane.heading)])
+    strip = shapely.LineString([lane.start, np.array([x, y]) + 0.9 * h]).buffer(
+        0.64, cap_style="flat")
+    return lambda xy: shapely.contains_xy(strip, np.asarray(xy)[..., 0],
+                                          np.asarray(xy)[..., 1])
+
+
 def swept_below(y0: float):
     """A swept-ground map: everything south of ``y0`` [m] swept."""
     return lambda xy: np.asarray(xy)[..., 1] < y0
@@ -272,11 +282,7 @@ def test_a_robot_stuck_mid_spin_beside_a_zone_turns_back_then_backs_out_along_it
     zx, zy = np.array([x, y]) + 0.65 * right
     zone = m.ForbiddenZone(x=float(zx), y=float(zy), radius=0.2, safety_radius=0.235,
                            source="alarm", id="z65")
-    # The arm's strip of the lane walked, reaching 0.9 m ahead of the body.
-    lane_strip = shapely.LineString([s.start, np.array([x, y]) + 0.9 * h]).buffer(
-        0.64, cap_style="flat")
-    swept = lambda xy: shapely.contains_xy(lane_strip, np.asarray(xy)[..., 0],  # noqa: E731
-                                           np.asarray(xy)[..., 1])
+    swept = lane_swept(s, x, y)
     text = mis.recover(x, y, [zone], ROBOT, swept)
     assert text is not None and text.startswith("backed out"), text
     first = mis.path.segments[0]
@@ -299,11 +305,8 @@ def test_a_robot_hemmed_in_where_it_cannot_turn_backs_out_to_where_it_can_first(
     # spot). It backs along its own track to the first spot where a spin clears every
     # zone, and plans the rest from there.
     mis, lane, s = on_first_lane()
+    x, y = walk_lane(mis, s, 2.5)
     h = np.array([np.cos(s.heading), np.sin(s.heading)])
-    for u in np.arange(0.0, 2.51, 0.05):
-        p = np.asarray(s.start) + u * h
-        mis.step(float(p[0]), float(p[1]), s.heading, 0.1)
-    x, y = (float(v) for v in np.asarray(s.start) + 2.5 * h)
     right = np.array([h[1], -h[0]])
     zones = [m.ForbiddenZone(x=float(q[0]), y=float(q[1]), radius=0.2, safety_radius=0.235,
                              source="alarm", id=f"z{k}")
@@ -311,10 +314,7 @@ def test_a_robot_hemmed_in_where_it_cannot_turn_backs_out_to_where_it_can_first(
                                     np.array([x, y]) + 0.6 * right + 0.4 * h])]
     free = mis._spin_free(zones)
     assert not free(x, y)
-    lane_strip = shapely.LineString([s.start, np.array([x, y]) + 0.9 * h]).buffer(
-        0.64, cap_style="flat")
-    swept = lambda xy: shapely.contains_xy(lane_strip, np.asarray(xy)[..., 0],  # noqa: E731
-                                           np.asarray(xy)[..., 1])
+    swept = lane_swept(s, x, y)
     text = mis.recover(x, y, zones, ROBOT, swept)
     assert text is not None and text.startswith("backed out"), text
     legs = [q for q in mis.path.segments]
@@ -336,21 +336,21 @@ def test_a_first_leg_from_where_a_spin_hits_a_zone_is_walked_unturned_until_it_c
     free = mis._spin_free([zone])
     first = Segment((0.0, 0.0), (2.0, 0.0), SegmentKind.TRANSIT)
     path = CoveragePath((first, Segment((2.0, 0.0), (2.0, 1.0), SegmentKind.SWEEP)))
-    out = TrackedMission._back_off(path, math.pi / 2, free).segments
+    out = mis._back_off(path, math.pi / 2, free).segments
     assert [q.kind.value for q in out] == ["detour", "transit", "sweep"]
     q = out[0].end
     assert free(*q) and not free(q[0] - 0.02, q[1])  # the first spot it can turn
     assert out[1].end == (2.0, 0.0)
     # Where it can turn, the plan is left as it is; a leg back along its track is walked
     # backwards whole.
-    assert TrackedMission._back_off(path, math.pi / 2, lambda px, py: True) is path
-    assert TrackedMission._back_off(path, math.pi, free).segments[0].kind.value == "detour"
-    assert TrackedMission._back_off(path, math.pi, free).segments[0].end == (2.0, 0.0)
+    assert mis._back_off(path, math.pi / 2, lambda px, py: True) is path
+    assert mis._back_off(path, math.pi, free).segments[0].kind.value == "detour"
+    assert mis._back_off(path, math.pi, free).segments[0].end == (2.0, 0.0)
     # Walked unturned only over swept ground: sideways onto unswept ground is a walk the
     # sweep gate holds (the station's Re-plan from here beside a row of alarms: the robot
     # never moved), so the leg then spins where it starts, as planned.
     lane = shapely.box(-1.0, -0.7, 3.0, 0.7)
-    assert TrackedMission._back_off(path, math.pi / 2, free, lane).segments[0].kind.value \
+    assert mis._back_off(path, math.pi / 2, free, lane).segments[0].kind.value \
         == "detour"
-    assert TrackedMission._back_off(path, math.pi / 2, free, shapely.box(-1.0, -0.7, 0.1, 0.7)
+    assert mis._back_off(path, math.pi / 2, free, shapely.box(-1.0, -0.7, 0.1, 0.7)
                                     ) is path
