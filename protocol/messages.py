@@ -137,6 +137,7 @@ SAFETY_REASONS: tuple[str, ...] = (
     "none", "operator", "teleop_deadman", "station_link_lost", "localization_budget_exceeded",
     "stability_margin_at_floor", "no_valid_foothold", "estop_station", "estop_local", "fault",
     "mission_done", "mission_aborted", "sweep_blocked", "localization_integrity",
+    "no_progress",
 )
 """Values of ``SafetyInfo.reason`` (``robot_server.safety.Reason``)."""
 

@@ -268,12 +268,12 @@ class RobotLoop:
         self.estimate = est
         g_prev = None if self.last is None else self.last.gait
         d_prev = None if self.last is None else self.last.detection
+        asked = (self.last is not None and self.last.mission is not None
+                 and (self.last.requested.speed > 1e-9
+                      or abs(self.last.requested.yaw_rate) > 1e-9))
         # The sweep gate held a motion the mission asked for (waiting for the arm is normal
         # for a pass time or two; lasting, it means the ground ahead cannot be swept).
-        held = (d_prev is not None and not d_prev.gate.ok and self.last is not None
-                and self.last.mission is not None
-                and (self.last.requested.speed > 1e-9
-                     or abs(self.last.requested.yaw_rate) > 1e-9))
+        held = asked and d_prev is not None and not d_prev.gate.ok
         self.safety.tick(now, tick, position_sigma_m=float(est.sigma_xy),
                          budget_exceeded=bool(est.budget_exceeded),
                          stability_stop=g_prev is not None
@@ -283,7 +283,9 @@ class RobotLoop:
                          sweep_blocked=d_prev.gate.reason if held and d_prev else None,
                          protection_level_m=float(est.protection_level_m),
                          integrity_alarm=est.integrity_alarm,
-                         position=(float(est.x), float(est.y)))
+                         position=(float(est.x), float(est.y)), yaw=float(est.yaw),
+                         motion_asked=asked, walk_speed_mps=None if self.mission is None
+                         else float(self.mission.speed))
         if self.safety.status.state is SafetyState.STUCK and self.safety.status.tick == tick:
             self._stuck(now)
         elif self.safety.status.state is SafetyState.STUCK and self._stuck_on:

@@ -63,6 +63,8 @@ class SafetyState(StrEnum):
 
 STALL_MOVE_M = 0.05
 """[m] a body that moved this far since a hold began is not stuck (``SafetyMachine.tick``)."""
+STALL_TURN_RAD = 0.1
+"""[rad] nor one that turned this far (a spin holds the position: ``SafetyMachine.tick``)."""
 STALL_GRACE_S = 5.0
 """[s] a hold ends when the gait has reported none for this long (longer than one retry of
 a tripod that found no foothold: 3 s searching, then 1.6 s putting its feet back)."""
@@ -102,6 +104,12 @@ class Reason(StrEnum):
     """The protection level exceeds ``alert_limit_m`` or the estimator raised an integrity
     alarm (the DGPS disagrees with dead reckoning) during a mission; clears by itself when
     the fix is consistent again (or after the operator's re-fix), not by ``mission.resume``."""
+    NO_PROGRESS = "no_progress"
+    """The mission asked for motion and the body neither moved ``STALL_MOVE_M`` nor turned
+    ``STALL_TURN_RAD`` for ``stall_timeout_s`` (longer at a slow mission speed), whatever the
+    gait said: the watchdog behind the gait's own reasons (a gait that holds the body for
+    kinematic travel with six feet down says nothing — it once stood still for good that
+    way, in state ``mission``)."""
 
 
 @dataclass(frozen=True)
@@ -178,6 +186,8 @@ class SafetyMachine:
         self._stall_seen = 0.0
         self._nofoot_since: float | None = None
         self._stall_at: tuple[float, float] | None = None
+        self._still: tuple[float, float, float, float] | None = None
+        """(since [s], x [m], y [m], yaw [rad]): where the progress watchdog's window began."""
         self._changes: list[SafetyStatus] = []
 
     # -- helpers ----------------------------------------------------------------------------
@@ -185,6 +195,7 @@ class SafetyMachine:
     def _go(self, state: SafetyState, reason: Reason, now: float, tick: int,
             detail: str = "") -> SafetyStatus:
         if (state, reason) != (self.status.state, self.status.reason):
+            self._still = None
             self.status = SafetyStatus(state, reason, now, tick, detail)
             self._changes.append(self.status)
         return self.status
@@ -314,7 +325,9 @@ class SafetyMachine:
              budget_exceeded: bool = False, stability_stop: bool = False,
              no_foothold: bool = False, protection_level_m: float | None = None,
              integrity_alarm: str | None = None, sweep_blocked: str | None = None,
-             position: tuple[float, float] | None = None) -> SafetyStatus:
+             position: tuple[float, float] | None = None, yaw: float | None = None,
+             motion_asked: bool = False,
+             walk_speed_mps: float | None = None) -> SafetyStatus:
         """Apply the automatic stops for this control tick.
 
         - ``position_sigma_m`` [m] the localization's position 1-σ (None: unknown);
@@ -333,6 +346,13 @@ class SafetyMachine:
           [m], None: unknown) has not moved ``STALL_MOVE_M`` from where it began and the gait
           has not gone ``STALL_GRACE_S`` without one: the gait's own retries (a tripod that
           puts its feet back down and lifts again) interrupt the flags without freeing it.
+        - ``motion_asked`` the mission asked the gait for motion (speed or yaw rate), at the
+          mission's ``walk_speed_mps`` [m/s] (None: unknown), with the body at ``position``
+          and ``yaw`` [rad]: the progress watchdog stops it as ``Reason.NO_PROGRESS`` once
+          the body has neither moved ``STALL_MOVE_M`` nor turned ``STALL_TURN_RAD`` from
+          where the window began for ``stall_timeout_s``, or for the time the mission's speed
+          needs to walk 2 ``STALL_MOVE_M`` if that is longer, unless a hold above is being
+          timed (it names its own reason). Ticks that ask for no motion close the window.
         """
         st = self.status.state
         loc_exceeded = budget_exceeded or (
@@ -400,7 +420,32 @@ class SafetyMachine:
             if loc_exceeded:
                 return self._go(SafetyState.STOPPED, Reason.LOCALIZATION, now, tick,
                                 self._budget_detail(position_sigma_m))
+            return self._watch_progress(now, tick, motion_asked, position, yaw,
+                                        walk_speed_mps)
+        self._still = None
         return self.status
+
+    def _watch_progress(self, now: float, tick: int, motion_asked: bool,
+                        position: tuple[float, float] | None, yaw: float | None,
+                        walk_speed_mps: float | None) -> SafetyStatus:
+        """The progress watchdog of ``tick`` (``Reason.NO_PROGRESS``)."""
+        if not motion_asked or position is None or yaw is None:
+            self._still = None
+            return self.status
+        w = self._still
+        if (w is None or math.hypot(position[0] - w[1], position[1] - w[2]) >= STALL_MOVE_M
+                or abs(math.remainder(yaw - w[3], 2 * math.pi)) >= STALL_TURN_RAD):
+            self._still = (now, position[0], position[1], yaw)
+            return self.status
+        limit = self.params.stall_timeout_s
+        if walk_speed_mps is not None and walk_speed_mps > 0:
+            limit = max(limit, 2 * STALL_MOVE_M / walk_speed_mps)
+        # A hold the gait reports is timed above and names its own reason.
+        if now - w[0] < limit or self._stall_since is not None:
+            return self.status
+        return self._go(SafetyState.STUCK, Reason.NO_PROGRESS, now, tick,
+                        f"asked to move, neither moved {STALL_MOVE_M * 100:g} cm nor turned "
+                        f"{math.degrees(STALL_TURN_RAD):.0f}° in {now - w[0]:.0f} s")
 
     def _budget_detail(self, position_sigma_m: float | None) -> str:
         sigma = "?" if position_sigma_m is None else f"{position_sigma_m:.3f}"

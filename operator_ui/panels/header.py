@@ -40,6 +40,7 @@ REASON_TEXT = {
     "stability_margin_at_floor": "stability margin at its floor",
     "no_valid_foothold": "no valid foothold for its feet",
     "sweep_blocked": "the ground ahead is not swept and the arm cannot reach it",
+    "no_progress": "asked to move, the robot has not moved or turned for a while",
     "localization_integrity": "position integrity lost (protection level or fix disagreement)",
     "estop_station": "E-STOP pressed at a station",
     "estop_local": "E-STOP on the robot",
@@ -76,7 +77,8 @@ def operator_actions(state: str, reason: str, blocking: list[str] | tuple[str, .
         return ["Reset E-STOP (Drive tab) once the area is safe"]
     if state == "paused":
         return ["Resume or Abort (Mission tab)"]
-    stuck = (state == "stuck" or reason in ("stuck", "no_valid_foothold", "sweep_blocked")
+    stuck = (state == "stuck" or reason in ("stuck", "no_valid_foothold", "sweep_blocked",
+                                                 "no_progress")
              or bool(blocking))
     if stuck:
         # Short lines, the blocking zones first: the header shows ~200 px of the banner

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from robot_server.safety import Reason, Rejected, SafetyMachine, SafetyParams, SafetyState
@@ -205,3 +207,64 @@ def test_integrity_and_budget_stops_hand_over_to_each_other():
     assert m.resume(1.3, 4).state is S.MISSION  # the budget stop keeps its operator resume
     with pytest.raises(ValueError, match="alert_limit_m"):
         SafetyParams(alert_limit_m=0.0).validate()
+
+
+def still(t: float) -> tuple[float, float, float]:
+    return (0.0, 0.0, 0.0)
+
+
+def walk(m: SafetyMachine, t0: float, t1: float, pose, *, speed: float = 0.05,
+         asked: bool = True, **flags) -> SafetyState:
+    """Ticks at 10 Hz from ``t0`` to ``t1`` [s] with the body at ``pose(t)`` = (x, y, yaw),
+    a mission at ``speed`` [m/s] asking for motion (``asked``); the state at the end."""
+    for k in range(round(t0 * 10), round(t1 * 10) + 1):
+        t = k / 10
+        x, y, yaw = pose(t)
+        m.tick(t, k, position=(x, y), yaw=yaw, motion_asked=asked, walk_speed_mps=speed,
+               **flags)
+        if m.status.state is not S.MISSION:
+            break
+    return m.status.state
+
+
+def test_a_body_asked_to_move_that_neither_moves_nor_turns_is_stuck_whatever_the_gait_says():
+    """The watchdog behind the gait's reasons: a gait that holds the body with no reason
+    (for kinematic travel, six feet down) once left the robot standing in state mission for
+    good. Asked to move for stall_timeout_s (20 s) without moving 5 cm or turning 0.1 rad,
+    the robot is stuck with reason no_progress; a twitching body (±3 cm) is still stuck."""
+    m = running()
+    assert walk(m, 0.0, 19.9, lambda t: (1.0 + 0.03 * math.sin(t), 2.0, 0.3)) is S.MISSION
+    assert walk(m, 20.0, 20.1, lambda t: (1.0, 2.0, 0.3)) is S.STUCK
+    assert m.status.reason is Reason.NO_PROGRESS and "in 20 s" in m.status.detail
+    # The mission's ways on resume it: the window starts again, it does not fire at once.
+    m.resume(20.2, 202)
+    assert walk(m, 20.3, 40.0, lambda t: (1.0, 2.0, 0.3)) is S.MISSION
+    assert walk(m, 40.1, 40.5, lambda t: (1.0, 2.0, 0.3)) is S.STUCK
+
+
+def test_walking_spinning_slow_missions_and_asked_stands_are_progress():
+    m = running()  # walking at 0.05 m/s, or spinning in place at 0.05 rad/s: never stuck
+    assert walk(m, 0.0, 60.0, lambda t: (0.05 * t, 0.0, 0.0)) is S.MISSION
+    assert walk(m, 60.1, 120.0, lambda t: (3.0, 0.0, 0.05 * t)) is S.MISSION
+    # A mission at 0.002 m/s needs 25 s for 5 cm: its window is 2 × 5 cm / v = 50 s.
+    m = running()
+    assert walk(m, 0.0, 49.0, still, speed=0.002) is S.MISSION
+    assert walk(m, 49.1, 50.2, still, speed=0.002) is S.STUCK
+    # Creeping 1 mm/s at 0.05 m/s asked is stuck: 2 cm in 20 s.
+    m = running()
+    assert walk(m, 0.0, 21.0, lambda t: (0.001 * t, 0.0, 0.0)) is S.STUCK
+    # Not asked for motion (an open-loop stand, the tracker's zero command): never.
+    m = running()
+    assert walk(m, 0.0, 60.0, still, asked=False) is S.MISSION
+    # Teleop is the operator's to judge.
+    m = SafetyMachine()
+    for k in range(300):
+        m.teleop(k / 10, k)
+        m.tick(k / 10, k, position=(0, 0), yaw=0.0, motion_asked=True)
+    assert m.status.state is S.TELEOP
+
+
+def test_a_hold_the_gait_reports_keeps_its_own_reason():
+    m = running()  # held at the stability floor from the start: stuck as stability, at 20 s
+    assert walk(m, 0.0, 25.0, still, stability_stop=True) is S.STUCK
+    assert m.status.reason is Reason.STABILITY
