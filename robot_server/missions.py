@@ -36,7 +36,7 @@ from robot_server.model import SILO6
 from robot_server.planning.coverage import CoverageParams, plan_coverage, replan_coverage
 from robot_server.planning.footprint import Footprint, step_on_swept
 from robot_server.planning.path import CoveragePath, Segment, SegmentKind
-from robot_server.planning.survey import mission_time_s
+from robot_server.planning.survey import mission_time_s, paced_eta_s
 from robot_server.remnants import remnants, swept_polygon
 from robot_server.scanning import SweepParams, footprint_extent
 from robot_server.tracking import PathTracker, TrackingOutput, TrackingParams
@@ -169,6 +169,14 @@ class TrackedMission(Mission):
     _blocked_by: set[str] = field(default_factory=set, repr=False)
     """Ids of the zones near the robot at each re-plan (``_replan``): once they have stopped
     it they stay no-go for every later plan while they exist."""
+    _yaw: float | None = field(default=None, repr=False)
+    """The estimated yaw [rad] of the last ``step``."""
+    _run_s: float = field(default=0.0, repr=False)
+    """[s] the mission has run (the ``dt`` of its steps): the observed pace's time."""
+    _paced_s: float = field(default=0.0, repr=False)
+    """[s] the model's time for what the plans replaced so far walked (``_retrack``)."""
+    _plan_eta0: float | None = field(default=None, repr=False)
+    """[s] the model's time left when the current plan began (None: not yet walked)."""
 
     def step(self, x: float, y: float, yaw: float, dt: float, *,
              budget_exceeded: bool = False) -> MissionStep:
@@ -176,6 +184,10 @@ class TrackedMission(Mission):
         out = self.tracker.step(x, y, yaw, dt, budget_exceeded=budget_exceeded)
         self.last = out
         self.position = (float(x), float(y))
+        self._yaw = float(yaw)
+        self._run_s += dt
+        if self._plan_eta0 is None:
+            self._plan_eta0 = self._model_eta_s()
         if not self._trail or math.dist(self._trail[-1], self.position) >= self.TRAIL_STEP_M:
             self._trail.append(self.position)
             self._walked_heading = float(yaw)
@@ -203,10 +215,20 @@ class TrackedMission(Mission):
         return sum(s.length for s in segs[:i]) + along
 
     def eta_s(self) -> float:
-        """Time left [s] (``planning.survey.mission_time_s``): the rest of the path from the
-        robot's place on its segment and its heading, walked at the commanded ``speed`` —
-        with the detector on (``sweep``), at the detection-limited speed and with the arm's
-        first pass after each spin — plus the spins in place still ahead (thesis 7.3.4)."""
+        """Time left [s]: the model's (``_model_eta_s``) at the mission's observed pace
+        (``planning.survey.paced_eta_s``, over every plan it has walked)."""
+        if self.done:
+            return 0.0
+        left = self._model_eta_s()
+        done = self._paced_s + (0.0 if self._plan_eta0 is None else self._plan_eta0 - left)
+        return paced_eta_s(left, self._run_s, done)
+
+    def _model_eta_s(self) -> float:
+        """The model's time left [s] (``planning.survey.mission_time_s``): the rest of the
+        path from the robot's place on its segment and its heading, walked at the commanded
+        ``speed`` — with the detector on (``sweep``), at the detection-limited speed and
+        with the arm's first pass after each spin — plus the spins in place still ahead
+        (thesis 7.3.4)."""
         if self.done:
             return 0.0
         assert self.path is not None and self.tracker is not None
@@ -215,11 +237,9 @@ class TrackedMission(Mission):
         along = 0.0
         if self.position is not None:
             along = min(max(along_segment(segs[i], self.position), 0.0), segs[i].length)
-        yaw = None
-        if self.last is not None and self.last.heading_error is not None:
-            yaw = segs[i].heading + float(self.last.heading_error)
         return mission_time_s(self.path, self.speed, sweep=self.sweep,
-                              tracking=self.tracker.params, yaw=yaw, segment=i, along_m=along)
+                              tracking=self.tracker.params, yaw=self._yaw, segment=i,
+                              along_m=along)
 
     def progress(self) -> m.MissionProgress:
         """Segment, fraction of the path length covered (``covered_length`` / path length,
@@ -574,11 +594,14 @@ class TrackedMission(Mission):
     def _retrack(self, path: CoveragePath, segment: int,
                  hold_heading: float | None = None) -> None:
         assert self.tracker is not None
+        if self._plan_eta0 is not None:  # the pace keeps what the old plan walked
+            self._paced_s += self._plan_eta0 - self._model_eta_s()
         self.path = path
         self.tracker = PathTracker(path, self.tracker.params, hold_heading=hold_heading)
         self.tracker.segment = segment
         self.segment = segment
         self.covered_m = 0.0
+        self._plan_eta0 = None if self.position is None else self._model_eta_s()
 
     def area_polygon(self) -> shapely.Geometry | None:
         """The ground a coverage mission must sweep: its field minus its no-go polygons."""
@@ -601,6 +624,14 @@ class TrackedMission(Mission):
             "segments": [[s.start[0], s.start[1], s.end[0], s.end[1], s.kind.value]
                          for s in self.path.segments],
             "segment": self.segment, "done": self.done,
+            # What its ways on have learnt, so a restart does not repeat them: the way back
+            # (the trail and the heading walked in), the zones that stopped it, the ground
+            # given up, where it asked for a way on.
+            "trail": [list(p) for p in self._trail], "walked_heading": self._walked_heading,
+            "blocked_by": sorted(self._blocked_by),
+            "given_up": [shapely.to_wkt(g, rounding_precision=4) for g in self._given_up],
+            "recoveries": [list(r) for r in self._recoveries],
+            "detours": self.detours, "replans": self.replans,
             # A coverage mission's field: after a restart it can still re-plan around alarms.
             **({"area": self.area, "obstacles": self.obstacles,
                 "coverage": {"swath_m": self.coverage.swath_m,
@@ -730,8 +761,17 @@ def mission_from_record(rec: dict, tracking: TrackingParams | None = None) -> Mi
             c = rec["coverage"]
             out.coverage = CoverageParams(swath_m=float(c["swath_m"]),
                                           angle_deg=c["angle_deg"], headland_m=c["headland_m"])
+        # Records older than these keys restore without them (the ways on start afresh).
+        out._trail.extend((float(x), float(y)) for x, y in rec.get("trail", ()))
+        h = rec.get("walked_heading")
+        out._walked_heading = None if h is None else float(h)
+        out._blocked_by = {str(z) for z in rec.get("blocked_by", ())}
+        out._given_up = [shapely.from_wkt(str(g)) for g in rec.get("given_up", ())]
+        out._recoveries = [(float(x), float(y), float(h)) for x, y, h in
+                           rec.get("recoveries", ())]
+        out.detours, out.replans = int(rec.get("detours", 0)), int(rec.get("replans", 0))
         return out
-    except (KeyError, TypeError) as e:
+    except (KeyError, TypeError, shapely.errors.GEOSException) as e:
         raise ValueError(f"mission record: missing or malformed {e}") from None
 
 

@@ -212,6 +212,30 @@ def mission_time_s(
                         segment=segment, along_m=along_m, swept_turns=swept_turns).total_s
 
 
+PACE_SETTLE_S = 300.0
+"""[s] of modelled mission time walked at which the observed pace counts half in the ETA
+(``paced_eta_s``)."""
+PACE_LIMITS = (0.5, 3.0)
+"""The observed pace (running time ÷ modelled time) is clipped to this range."""
+
+
+def paced_eta_s(remaining_s: float, run_s: float, model_done_s: float) -> float:
+    """The ETA [s] of a running mission: the model's time left ``remaining_s``
+    (``mission_time_s``) times the mission's observed pace k = ``run_s`` / ``model_done_s``
+    (the time it has run [s] ÷ the model's time for what it has walked [s]: turns, detours,
+    the gait's stops and the arm's waits the model does not count), k clipped to
+    ``PACE_LIMITS`` and weighted by w = done / (done + ``PACE_SETTLE_S``): remaining ·
+    (1 + w (k − 1)). At the start it is the model's; on a long mission it converges on the
+    pace the robot keeps (the demo field: the model alone was −4 … −15 % off)."""
+    if not (math.isfinite(remaining_s) and remaining_s >= 0.0):
+        raise ValueError(f"remaining_s: must be a finite value >= 0 s, got {remaining_s}")
+    if not (math.isfinite(model_done_s) and model_done_s > 1.0 and run_s > 0.0):
+        return remaining_s
+    k = min(max(run_s / model_done_s, PACE_LIMITS[0]), PACE_LIMITS[1])
+    w = model_done_s / (model_done_s + PACE_SETTLE_S)
+    return remaining_s * (1.0 + w * (k - 1.0))
+
+
 def survey_rate_bound_m2_per_h(path: CoveragePath, area_m2: float, speed_mps: float,
                                max_yaw_rate: float) -> float:
     """The fastest any survey of ``path`` can cover ``area_m2`` [m²], in m²/h: the body at

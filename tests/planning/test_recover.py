@@ -263,6 +263,22 @@ def test_zones_that_stopped_the_robot_stay_no_go_for_later_replans() -> None:
     # From the second end no plan crosses the row again (before: one through its first end).
     second = [t for t in texts[1:] if t is not None]
     assert all("z0" in t and "z11" in t for t in second), texts
+    # A restart of the robot server keeps what the ways on learnt (the mission record):
+    # the zones that stopped it, the way back, where it asked, the ground given up.
+    import json
+
+    from robot_server.missions import mission_from_record
+
+    back = mission_from_record(json.loads(json.dumps(mis.record())))
+    assert back._blocked_by == mis._blocked_by and {"z0", "z11"} <= back._blocked_by
+    assert np.allclose(back._recoveries, mis._recoveries) and back._recoveries
+    assert len(back._given_up) == len(mis._given_up)
+    assert all(a.equals_exact(b, 1e-3) for a, b in zip(back._given_up, mis._given_up,
+                                                       strict=True))
+    assert (back.detours, back.replans) == (mis.detours, mis.replans)
+    # Damaged, it says what is wrong.
+    with pytest.raises(ValueError, match="mission record"):
+        mission_from_record({**mis.record(), "given_up": ["POLYGON ((0 0, 1"]})
 
 
 def test_a_robot_stuck_mid_spin_beside_a_zone_turns_back_then_backs_out_along_its_lane():
@@ -288,6 +304,14 @@ def test_a_robot_stuck_mid_spin_beside_a_zone_turns_back_then_backs_out_along_it
     first = mis.path.segments[0]
     assert first.kind.value == "detour" and np.allclose(first.start, (x, y))
     assert mis.tracker.hold_heading == pytest.approx(s.heading)
+    # The way back survives a restart of the robot server (the mission record).
+    import json
+
+    from robot_server.missions import mission_from_record
+
+    back = mission_from_record(json.loads(json.dumps(mis.record())))
+    assert len(back._trail) > 5 and np.allclose(back._trail, mis._trail)
+    assert back._walked_heading == pytest.approx(mis._walked_heading)
     out = mis.tracker.step(x, y, turned, 0.1)
     assert out.command.mode.value == "spin" and out.command.yaw_rate < 0  # back, first
     # Back along the lane it walked (swept), not sideways off it.

@@ -16,6 +16,7 @@ from robot_server.planning.survey import (
     max_swath_m,
     mission_time,
     mission_time_s,
+    paced_eta_s,
     spin_time_s,
     survey_rate_bound_m2_per_h,
     sweep_speed_limit_mps,
@@ -161,3 +162,39 @@ def test_survey_rate_bound_is_the_walk_at_speed_and_the_turns_at_the_yaw_rate_li
         survey_rate_bound_m2_per_h(path, 6.0, 0.0, 0.08)
     with pytest.raises(ValueError, match="area_m2"):
         survey_rate_bound_m2_per_h(path, float("nan"), 0.05, 0.08)
+
+
+def test_paced_eta_is_the_model_at_the_start_and_the_observed_pace_later() -> None:
+    # Nothing walked yet: the model's time left.
+    assert paced_eta_s(500.0, 0.0, 0.0) == 500.0
+    assert paced_eta_s(500.0, 3.0, 0.5) == 500.0
+    # 600 s run for 300 s of the model's time (k = 2), weighted 300 / (300 + 300) = 0.5.
+    assert math.isclose(paced_eta_s(300.0, 600.0, 300.0), 300.0 * 1.5)
+    # A pace of 10× is clipped to 3 (a robot that stood for its operator a long time
+    # mid-lane is not the pace of the rest), and a faster robot lowers the ETA.
+    assert math.isclose(paced_eta_s(100.0, 3000.0, 300.0), 100.0 * 2.0)
+    assert paced_eta_s(100.0, 240.0, 300.0) < 100.0
+    with pytest.raises(ValueError, match="remaining_s"):
+        paced_eta_s(-1.0, 10.0, 10.0)
+
+
+def test_a_mission_walked_at_half_the_modelled_speed_says_so_in_its_eta() -> None:
+    """The robot's ETA (``TrackedMission.eta_s``, shown in the station) learns the pace the
+    robot keeps: a 30 m lane walked at half the speed the model counts, after 15 m the model
+    says 300 s left, the robot takes 600 s; the paced ETA says 450 s, and a re-plan from
+    there keeps what the old plan taught it."""
+    from protocol import messages as m
+    from robot_server.missions import load_mission
+
+    req = m.MissionLoadRequest(mission=m.PathMission(points=[[0.0, 0.0], [30.0, 0.0]]),
+                               speed_mps=0.05)
+    mis = load_mission(req, (0.0, 0.0))
+    assert math.isclose(mis.eta_s(), 600.0, rel_tol=0.01)  # before the first step: the model
+    for k in range(6000):  # 600 s at 10 Hz, the body at 0.025 m/s
+        mis.step(0.0025 * k, 0.0, 0.0, 0.1)
+    assert math.isclose(mis._model_eta_s(), 300.0, rel_tol=0.01)
+    assert math.isclose(mis.eta_s(), 450.0, rel_tol=0.02), mis.eta_s()
+    before = mis.eta_s()
+    rest = CoveragePath((Segment((15.0, 0.0), (30.0, 0.0), SegmentKind.TRANSIT),))
+    mis._retrack(rest, 0)
+    assert math.isclose(mis.eta_s(), before, rel_tol=0.01), (mis.eta_s(), before)

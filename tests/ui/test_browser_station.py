@@ -334,11 +334,15 @@ def test_eta_is_within_15_percent_of_the_real_mission_time(system, open_page,
         # DGPS model takes the protection level over the alert limit: "stops safely on
         # doubt"); that time is part of the mission's. The page greys the ETA meanwhile.
         stops: list[str] = []
+        half: list[tuple[float, float]] = []  # (robot t, ETA) once half the path is walked
 
         def ended():
             s = system.state(rid)
             if s is None:
                 return None
+            if (not half and s.safety.state == "mission" and s.mission is not None
+                    and s.mission.progress >= 0.5 and s.mission.eta_s is not None):
+                half.append((s.t, s.mission.eta_s))
             if s.safety.state == "mission" or s.safety.reason == "mission_done":
                 return s if s.safety.reason == "mission_done" else None
             why = f"{s.safety.reason} at {100 * s.mission.progress:.0f} %"
@@ -363,6 +367,12 @@ def test_eta_is_within_15_percent_of_the_real_mission_time(system, open_page,
               f"{100 * (eta0 - actual) / actual:+.1f} %; stops on the way: {stops or 'none'}")
         assert abs(eta0 - actual) <= 0.15 * actual, (
             f"robot ETA {eta0:.0f} s vs real {actual:.0f} s (robot side: MissionProgress.eta_s)")
+        # Half-way, the ETA has learnt the robot's pace (planning.survey.paced_eta_s).
+        assert half, "no mission telemetry past half the path"
+        rest = done.t - half[0][0]
+        print(f"ETA at half the path {half[0][1]:.0f} s, real rest {rest:.0f} s: error "
+              f"{100 * (half[0][1] - rest) / rest:+.1f} %")
+        assert abs(half[0][1] - rest) <= 0.15 * rest, (half[0][1], rest)
     finally:
         robot.stop()
 
