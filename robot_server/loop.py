@@ -274,6 +274,7 @@ class RobotLoop:
         # The sweep gate held a motion the mission asked for (waiting for the arm is normal
         # for a pass time or two; lasting, it means the ground ahead cannot be swept).
         held = asked and d_prev is not None and not d_prev.gate.ok
+        asked_cmd = self.last.requested if asked and self.last is not None else ZERO
         self.safety.tick(now, tick, position_sigma_m=float(est.sigma_xy),
                          budget_exceeded=bool(est.budget_exceeded),
                          stability_stop=g_prev is not None
@@ -284,8 +285,7 @@ class RobotLoop:
                          protection_level_m=float(est.protection_level_m),
                          integrity_alarm=est.integrity_alarm,
                          position=(float(est.x), float(est.y)), yaw=float(est.yaw),
-                         motion_asked=asked, walk_speed_mps=None if self.mission is None
-                         else float(self.mission.speed))
+                         asked_speed_mps=asked_cmd.speed, asked_yaw_rate=asked_cmd.yaw_rate)
         if self.safety.status.state is SafetyState.STUCK and self.safety.status.tick == tick:
             self._stuck(now)
         elif self.safety.status.state is SafetyState.STUCK and self._stuck_on:

@@ -601,7 +601,7 @@ class TrackedMission(Mission):
         self.tracker.segment = segment
         self.segment = segment
         self.covered_m = 0.0
-        self._plan_eta0 = None if self.position is None else self._model_eta_s()
+        self._plan_eta0 = None  # the next step measures it where the robot is (driven?)
 
     def area_polygon(self) -> shapely.Geometry | None:
         """The ground a coverage mission must sweep: its field minus its no-go polygons."""

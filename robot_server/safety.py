@@ -106,10 +106,10 @@ class Reason(StrEnum):
     the fix is consistent again (or after the operator's re-fix), not by ``mission.resume``."""
     NO_PROGRESS = "no_progress"
     """The mission asked for motion and the body neither moved ``STALL_MOVE_M`` nor turned
-    ``STALL_TURN_RAD`` for ``stall_timeout_s`` (longer at a slow mission speed), whatever the
-    gait said: the watchdog behind the gait's own reasons (a gait that holds the body for
-    kinematic travel with six feet down says nothing — it once stood still for good that
-    way, in state ``mission``)."""
+    ``STALL_TURN_RAD`` for ``stall_timeout_s`` (longer for a slow motion) while the gait
+    reported no hold of its own: the watchdog behind the gait's reasons (a gait that holds
+    the body for kinematic travel with six feet down says nothing — it once stood still for
+    good that way, in state ``mission``)."""
 
 
 @dataclass(frozen=True)
@@ -326,8 +326,8 @@ class SafetyMachine:
              no_foothold: bool = False, protection_level_m: float | None = None,
              integrity_alarm: str | None = None, sweep_blocked: str | None = None,
              position: tuple[float, float] | None = None, yaw: float | None = None,
-             motion_asked: bool = False,
-             walk_speed_mps: float | None = None) -> SafetyStatus:
+             asked_speed_mps: float = 0.0,
+             asked_yaw_rate: float = 0.0) -> SafetyStatus:
         """Apply the automatic stops for this control tick.
 
         - ``position_sigma_m`` [m] the localization's position 1-σ (None: unknown);
@@ -346,13 +346,14 @@ class SafetyMachine:
           [m], None: unknown) has not moved ``STALL_MOVE_M`` from where it began and the gait
           has not gone ``STALL_GRACE_S`` without one: the gait's own retries (a tripod that
           puts its feet back down and lifts again) interrupt the flags without freeing it.
-        - ``motion_asked`` the mission asked the gait for motion (speed or yaw rate), at the
-          mission's ``walk_speed_mps`` [m/s] (None: unknown), with the body at ``position``
-          and ``yaw`` [rad]: the progress watchdog stops it as ``Reason.NO_PROGRESS`` once
-          the body has neither moved ``STALL_MOVE_M`` nor turned ``STALL_TURN_RAD`` from
-          where the window began for ``stall_timeout_s``, or for the time the mission's speed
-          needs to walk 2 ``STALL_MOVE_M`` if that is longer, unless a hold above is being
-          timed (it names its own reason). Ticks that ask for no motion close the window.
+        - ``asked_speed_mps`` [m/s] and ``asked_yaw_rate`` [rad/s] the motion the mission
+          asked of the gait, with the body at ``position`` and ``yaw`` [rad]: the progress
+          watchdog stops it as ``Reason.NO_PROGRESS`` once the body has neither moved
+          ``STALL_MOVE_M`` nor turned ``STALL_TURN_RAD`` from where the window began for
+          ``stall_timeout_s``, or, if longer, for the time the asked motion needs to move
+          2 ``STALL_MOVE_M`` or turn 2 ``STALL_TURN_RAD`` (the quicker of the two), unless a
+          hold above is being timed (it names its own reason). Ticks that ask for no motion
+          close the window.
         """
         st = self.status.state
         loc_exceeded = budget_exceeded or (
@@ -420,16 +421,15 @@ class SafetyMachine:
             if loc_exceeded:
                 return self._go(SafetyState.STOPPED, Reason.LOCALIZATION, now, tick,
                                 self._budget_detail(position_sigma_m))
-            return self._watch_progress(now, tick, motion_asked, position, yaw,
-                                        walk_speed_mps)
+            return self._watch_progress(now, tick, position, yaw, abs(asked_speed_mps),
+                                        abs(asked_yaw_rate))
         self._still = None
         return self.status
 
-    def _watch_progress(self, now: float, tick: int, motion_asked: bool,
-                        position: tuple[float, float] | None, yaw: float | None,
-                        walk_speed_mps: float | None) -> SafetyStatus:
+    def _watch_progress(self, now: float, tick: int, position: tuple[float, float] | None,
+                        yaw: float | None, speed: float, yaw_rate: float) -> SafetyStatus:
         """The progress watchdog of ``tick`` (``Reason.NO_PROGRESS``)."""
-        if not motion_asked or position is None or yaw is None:
+        if not (speed > 1e-9 or yaw_rate > 1e-9) or position is None or yaw is None:
             self._still = None
             return self.status
         w = self._still
@@ -437,9 +437,9 @@ class SafetyMachine:
                 or abs(math.remainder(yaw - w[3], 2 * math.pi)) >= STALL_TURN_RAD):
             self._still = (now, position[0], position[1], yaw)
             return self.status
-        limit = self.params.stall_timeout_s
-        if walk_speed_mps is not None and walk_speed_mps > 0:
-            limit = max(limit, 2 * STALL_MOVE_M / walk_speed_mps)
+        need = min(2 * STALL_MOVE_M / speed if speed > 1e-9 else math.inf,
+                   2 * STALL_TURN_RAD / yaw_rate if yaw_rate > 1e-9 else math.inf)
+        limit = max(self.params.stall_timeout_s, need)
         # A hold the gait reports is timed above and names its own reason.
         if now - w[0] < limit or self._stall_since is not None:
             return self.status

@@ -77,8 +77,7 @@ def operator_actions(state: str, reason: str, blocking: list[str] | tuple[str, .
         return ["Reset E-STOP (Drive tab) once the area is safe"]
     if state == "paused":
         return ["Resume or Abort (Mission tab)"]
-    stuck = (state == "stuck" or reason in ("stuck", "no_valid_foothold", "sweep_blocked",
-                                                 "no_progress")
+    stuck = (state == "stuck" or reason in ("stuck", "no_valid_foothold", "sweep_blocked")
              or bool(blocking))
     if stuck:
         # Short lines, the blocking zones first: the header shows ~200 px of the banner

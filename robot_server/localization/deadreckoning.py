@@ -47,6 +47,7 @@ from robot_server.localization.odometry import (
     LegOdometry,
     PoseEstimate,
     compose,
+    frame_period,
     sigma_xy,
     world_covariance,
 )
@@ -240,7 +241,8 @@ class DeadReckoningStep:
     """One dead-reckoning increment: body-frame (``dx_b``, ``dy_b``) [m] including the roll
     method's slide ``slide_m``; ``dyaw_feet`` [rad] from the feet; ``compass_yaw`` [rad] (eq.
     6.18–6.19, nan without compass); ``filtered_yaw`` [rad] (eq. 6.3–6.4); ``lifts`` tripod lifts
-    in this frame; ``feet`` support feet used."""
+    in this frame; ``feet`` support feet used; ``blind_s`` [s] the frame's duration when
+    the odometry saw none of its motion (``OdometryStep.blind``), else 0."""
 
     dx_b: float
     dy_b: float
@@ -250,6 +252,7 @@ class DeadReckoningStep:
     slide_m: float
     lifts: int
     feet: int
+    blind_s: float = 0.0
 
 
 class DeadReckoningFrontEnd:
@@ -262,6 +265,7 @@ class DeadReckoningFrontEnd:
         self.roll = RollMethod(config.roll_method) if config.use_roll_method else None
         self._lifted = np.zeros(6, bool)
         self._yaw_feet = config.yaw0
+        self._t: float | None = None
 
     def step(self, frame: SensorFrame) -> DeadReckoningStep:
         """Process one frame."""
@@ -282,7 +286,10 @@ class DeadReckoningFrontEnd:
         slide = 0.0
         if self.roll is not None and frame.inclinometer is not None:
             slide = self.roll.update(contact, float(frame.inclinometer[0]))
-        return DeadReckoningStep(st.dx_b, st.dy_b + slide, st.dyaw, cy, fy, slide, lifts, st.feet)
+        blind_s = frame_period(self._t, frame.t) if st.blind else 0.0
+        self._t = frame.t
+        return DeadReckoningStep(st.dx_b, st.dy_b + slide, st.dyaw, cy, fy, slide, lifts, st.feet,
+                                 blind_s)
 
 
 class DeadReckoningLocalizer:
@@ -309,7 +316,8 @@ class DeadReckoningLocalizer:
             [[1, 0, -s * st.dx_b - c * st.dy_b], [0, 1, c * st.dx_b - s * st.dy_b], [0, 0, 0]]
         )
         Q = world_covariance(
-            self.config.noise.body_covariance(st.dx_b, st.dy_b, st.dyaw_feet, st.lifts), mid
+            self.config.noise.body_covariance(st.dx_b, st.dy_b, st.dyaw_feet, st.lifts,
+                                              st.blind_s), mid
         )
         Q[2, 2] = self.config.heading_var_rad2  # the heading is measured, not integrated
         self.P = F @ self.P @ F.T + Q

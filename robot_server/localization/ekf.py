@@ -429,7 +429,7 @@ class EkfLocalizer:
         cfg = self.config
         st = self.front.step(frame)
         body_cov = cfg.dead_reckoning.noise.body_covariance(st.dx_b, st.dy_b, st.dyaw_feet,
-                                                            st.lifts)
+                                                            st.lifts, st.blind_s)
         dt = 0.0 if self._last_t is None else max(0.0, frame.t - self._last_t)
         self._last_t = frame.t
         th = float(self.ekf.x[2])

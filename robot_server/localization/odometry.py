@@ -87,6 +87,16 @@ class DeadReckoningNoise:
     (load transfer: backlash, foot slip; thesis 6.2.2) adds ``along_var_per_lift``,
     ``across_var_per_lift`` [m²] and ``yaw_var_per_lift`` [rad²]: on a walking robot most of the
     dead-reckoning error arrives at the tripod changes, not continuously.
+
+    A *blind* frame (fewer than ``min_support_feet`` feet stayed down since the previous
+    one: the feet cannot say how the body moved, and the increment is zero) adds
+    ``blind_var_m2_per_s`` [m²/s] on each axis and ``blind_yaw_var_rad2_per_s`` [rad²/s]
+    times the frame's duration: with fewer than three feet down the body is not supported
+    — it tips or slides until a foot lands. Measured on MuJoCo's 2 cm rough ground (open
+    loop, 9 seeds, 0.1 s frames; docs/localization.md): 83 blind frames in 13,945, the body
+    moved 13.9 mm RMS in each (up to 41 mm) and turned 1.1° RMS (up to 3.1°), i.e. (0.01
+    m)² per axis and (0.02 rad)² per 0.1 s; on flat ground no frame was blind. A measurement
+    of the simulator, not of SILO6.
     """
 
     along_var_per_m: Annotated[float, Meta(ge=0.0, description=
@@ -107,6 +117,11 @@ class DeadReckoningNoise:
                                    "across-track variance per tripod lift [m²]")] = 4e-6
     yaw_var_per_lift: Annotated[float, Meta(ge=0.0, description=
                                 "yaw variance per tripod lift [rad²]")] = 1e-6
+    blind_var_m2_per_s: Annotated[float, Meta(ge=0.0, description=
+                                  "position variance per axis per second blind [m²/s]")] = \
+        1e-3
+    blind_yaw_var_rad2_per_s: Annotated[float, Meta(ge=0.0, description=
+                                        "yaw variance per second blind [rad²/s]")] = 4e-3
 
     def scaled(self, k: float) -> DeadReckoningNoise:
         """The same model with its position variances (per metre and per lift) times ``k``
@@ -122,16 +137,20 @@ class DeadReckoningNoise:
         config.check(self, "noise")
         config.check_finite(self, self.__dataclass_fields__, "noise")
 
-    def body_covariance(self, dx_b: float, dy_b: float, dyaw: float, lifts: int) -> np.ndarray:
-        """(3, 3) covariance of (Δx_b, Δy_b, Δψ) in the body frame, along = body x."""
+    def body_covariance(self, dx_b: float, dy_b: float, dyaw: float, lifts: int,
+                        blind_s: float = 0.0) -> np.ndarray:
+        """(3, 3) covariance of (Δx_b, Δy_b, Δψ) in the body frame, along = body x;
+        ``blind_s`` [s]: how long of this increment the odometry saw none of the motion."""
         s = float(np.hypot(dx_b, dy_b))
-        va = self.along_var_per_m * s + self.floor_var_m2 + self.along_var_per_lift * lifts
-        vc = self.across_var_per_m * s + self.floor_var_m2 + self.across_var_per_lift * lifts
+        vb = self.blind_var_m2_per_s * blind_s
+        va = self.along_var_per_m * s + self.floor_var_m2 + self.along_var_per_lift * lifts + vb
+        vc = self.across_var_per_m * s + self.floor_var_m2 + self.across_var_per_lift * lifts + vb
         vy = (
             self.yaw_var_per_m * s
             + self.yaw_var_per_rad * abs(dyaw)
             + self.yaw_floor_var
             + self.yaw_var_per_lift * lifts
+            + self.blind_yaw_var_rad2_per_s * blind_s
         )
         return np.diag([va, vc, vy])
 
@@ -163,13 +182,15 @@ def rigid_fit_2d(p_from: np.ndarray, p_to: np.ndarray) -> tuple[float, float, fl
 class OdometryStep:
     """One odometry increment in the previous body frame: ``dx_b``, ``dy_b`` [m], ``dyaw``
     [rad]; ``feet`` used; ``ok`` False when fewer than ``min_support_feet`` stayed down (then
-    the increment is zero)."""
+    the increment is zero) or on the first frame; ``blind`` the former (the body moved
+    unseen: ``DeadReckoningNoise.blind_var_m2_per_s``)."""
 
     dx_b: float
     dy_b: float
     dyaw: float
     feet: int
     ok: bool
+    blind: bool = False
 
 
 class LegOdometry:
@@ -195,13 +216,18 @@ class LegOdometry:
         both = contact & self._contact
         n = int(both.sum())
         if n < self.min_support_feet:
-            out = OdometryStep(0.0, 0.0, 0.0, n, False)
+            out = OdometryStep(0.0, 0.0, 0.0, n, False, blind=True)
         else:
             # The support feet are world-fixed: previous body frame ← current body frame.
             dx, dy, dpsi = rigid_fit_2d(feet[both], self._feet[both])
             out = OdometryStep(dx, dy, dpsi, n, True)
         self._feet, self._contact = feet, contact
         return out
+
+
+def frame_period(t_prev: float | None, t: float) -> float:
+    """[s] since the previous frame at ``t_prev`` (0 for the first)."""
+    return 0.0 if t_prev is None else max(0.0, t - t_prev)
 
 
 def compose(x: float, y: float, yaw: float, dx_b: float, dy_b: float) -> tuple[float, float]:
@@ -248,6 +274,7 @@ class OdometryLocalizer:
         self.x, self.y, self.yaw = self.config.x0, self.config.y0, self.config.yaw0
         self.P = np.zeros((3, 3))
         self._lifted = np.zeros(6, bool)
+        self._t: float | None = None
 
     def update(self, frame: SensorFrame) -> PoseEstimate:
         """Integrate one frame's odometry increment; P grows with the body-frame noise."""
@@ -259,8 +286,10 @@ class OdometryLocalizer:
         c, s = np.cos(self.yaw), np.sin(self.yaw)
         F = np.array([[1, 0, -s * st.dx_b - c * st.dy_b], [0, 1, c * st.dx_b - s * st.dy_b],
                       [0, 0, 1]])
-        Q = world_covariance(self.config.noise.body_covariance(st.dx_b, st.dy_b, st.dyaw, lifts),
-                             self.yaw)
+        blind_s = frame_period(self._t, frame.t) if st.blind else 0.0
+        self._t = frame.t
+        Q = world_covariance(self.config.noise.body_covariance(st.dx_b, st.dy_b, st.dyaw, lifts,
+                                                               blind_s), self.yaw)
         self.P = F @ self.P @ F.T + Q
         self.yaw = float((self.yaw + st.dyaw + np.pi) % (2 * np.pi) - np.pi)
         return PoseEstimate(frame.t, self.x, self.y, self.yaw, self.P.copy(),

@@ -37,7 +37,8 @@ detection-limited speed, plus one pass time after the start and after every spin
 arm lays its first pass ahead (the raster restarts at the near edge of the band after a
 turn, ``scanning.ArmSweep``). Crab connectors (``connector_mode="crab"``) walk at the
 commanded speed while turning toward the next swath at that rate; the rest of the turn is
-spun at the swath's start.
+spun at the swath's start. Detour legs (the mission's ways on) walk at a crab angle with the
+heading held, never spinning.
 """
 
 from __future__ import annotations
@@ -183,6 +184,14 @@ def mission_time(
                 else:  # turned toward the next swath while walking, at most ω t_c
                     d = math.remainder(nxt - heading, 2 * math.pi)
                     heading += math.copysign(min(abs(d), w * t_c), d)
+            continue
+        if s.kind is SegmentKind.DETOUR:
+            # A detour walks at a crab angle with the heading held (``PathTracker``): no
+            # spin, whichever way the leg goes (a back-out walks backwards).
+            walk_s += rest / v
+            if heading is None:
+                heading = next((t.heading for t in reversed(segs[:i])
+                                if t.kind is SegmentKind.SWEEP), s.heading)
             continue
         if heading is not None:
             turn = abs(math.remainder(s.heading - heading, 2 * math.pi))

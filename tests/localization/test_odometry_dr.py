@@ -84,6 +84,41 @@ def test_body_frame_noise_is_rotated_not_put_on_a_diagonal() -> None:
     assert W[0, 0] == pytest.approx(1.0) and W[1, 1] == pytest.approx(4.0)
 
 
+def test_a_frame_with_fewer_than_three_feet_down_is_blind_and_grows_the_uncertainty(
+        robot: SILO6, datum: Datum) -> None:
+    """With two feet down between two frames the rigid fit has nothing to stand on: the
+    increment is zero and the body moved unseen (it tips or slides until a foot lands), so
+    every estimator adds ``blind_var_m2_per_s`` per axis for the frame's duration (odometry
+    and the EKF also ``blind_yaw_var_rad2_per_s``; dr1/dr2 take the heading from the
+    compass)."""
+    lo = LegOdometry(robot)
+    q = np.zeros((6, 3))
+    all_down, two_down = np.ones(6, bool), np.array([True, True, False, False, False, False])
+    assert not lo.step(q, all_down).blind  # the first frame: nothing to compare yet
+    assert not lo.step(q, all_down).blind
+    st = lo.step(q, two_down)
+    assert st.blind and not st.ok and (st.dx_b, st.dy_b, st.dyaw) == (0.0, 0.0, 0.0)
+    n = DeadReckoningNoise()
+    extra = n.body_covariance(0, 0, 0, 0, blind_s=0.1) - n.body_covariance(0, 0, 0, 0)
+    # Measured per 0.1 s frame on MuJoCo's rough ground: (0.01 m)² per axis, (0.02 rad)².
+    assert np.allclose(extra, np.diag([1e-4, 1e-4, 4e-4]))
+    # Through the estimators: one frame of a walk with two feet down (a support foot's
+    # switch open while the other tripod is lifted) grows the position variance by it.
+    fr = frames(walk(WalkSpec(duration_s=12.0), seed=3), WHITE, datum, seed=4)
+    k = next(i for i, f in enumerate(fr) if i > 80 and int(f.contact.sum()) == 3)
+    blind = [*fr[:k], replace(fr[k], contact=fr[k].contact & (np.cumsum(fr[k].contact) <= 2))]
+    for kind in ("odometry", "dr2", "ekf"):
+        a = make_localizer(kind, robot, LocalizationConfig(), datum)
+        b = make_localizer(kind, robot, LocalizationConfig(), datum)
+        pa = [a.update(f) for f in fr[:k + 1]][-1].P
+        pb = [b.update(f) for f in blind][-1].P
+        grown = np.trace(pb[:2, :2]) - np.trace(pa[:2, :2])
+        if kind == "ekf":  # the frame's DGPS fix takes most of it back at once
+            assert grown > 0.1 * np.trace(pa[:2, :2]), (grown, pa)
+        else:
+            assert grown == pytest.approx(2 * 1e-4, rel=0.05), kind
+
+
 @pytest.mark.parametrize(
     "delta, thr, expected",
     [

@@ -214,14 +214,15 @@ def still(t: float) -> tuple[float, float, float]:
 
 
 def walk(m: SafetyMachine, t0: float, t1: float, pose, *, speed: float = 0.05,
-         asked: bool = True, **flags) -> SafetyState:
+         yaw_rate: float = 0.0, flags=lambda t: {}) -> SafetyState:
     """Ticks at 10 Hz from ``t0`` to ``t1`` [s] with the body at ``pose(t)`` = (x, y, yaw),
-    a mission at ``speed`` [m/s] asking for motion (``asked``); the state at the end."""
+    the mission asking for ``speed`` [m/s] and ``yaw_rate`` [rad/s], the gait reporting
+    ``flags(t)``; the state at the end."""
     for k in range(round(t0 * 10), round(t1 * 10) + 1):
         t = k / 10
         x, y, yaw = pose(t)
-        m.tick(t, k, position=(x, y), yaw=yaw, motion_asked=asked, walk_speed_mps=speed,
-               **flags)
+        m.tick(t, k, position=(x, y), yaw=yaw, asked_speed_mps=speed, asked_yaw_rate=yaw_rate,
+               **flags(t))
         if m.status.state is not S.MISSION:
             break
     return m.status.state
@@ -245,26 +246,36 @@ def test_a_body_asked_to_move_that_neither_moves_nor_turns_is_stuck_whatever_the
 def test_walking_spinning_slow_missions_and_asked_stands_are_progress():
     m = running()  # walking at 0.05 m/s, or spinning in place at 0.05 rad/s: never stuck
     assert walk(m, 0.0, 60.0, lambda t: (0.05 * t, 0.0, 0.0)) is S.MISSION
-    assert walk(m, 60.1, 120.0, lambda t: (3.0, 0.0, 0.05 * t)) is S.MISSION
-    # A mission at 0.002 m/s needs 25 s for 5 cm: its window is 2 × 5 cm / v = 50 s.
-    m = running()
-    assert walk(m, 0.0, 49.0, still, speed=0.002) is S.MISSION
-    assert walk(m, 49.1, 50.2, still, speed=0.002) is S.STUCK
+    assert walk(m, 60.1, 120.0, lambda t: (3.0, 0.0, 0.05 * t), speed=0.0,
+                yaw_rate=0.05) is S.MISSION
+    # A motion asked at 0.002 m/s needs 25 s for 5 cm: its window is 2 × 5 cm / v = 50 s;
+    # a turn in place asked at 0.004 rad/s: 2 × 0.1 rad / ω = 50 s. Walking at 0.05 m/s
+    # with a slight heading correction, the quicker of the two counts (20 s).
+    for speed, yaw_rate, limit in ((0.002, 0.0, 50.0), (0.0, 0.004, 50.0),
+                                   (0.05, 0.0005, 20.0)):
+        m = running()
+        assert walk(m, 0.0, limit - 1.0, still, speed=speed, yaw_rate=yaw_rate) is S.MISSION
+        assert walk(m, limit - 0.9, limit + 0.2, still, speed=speed,
+                    yaw_rate=yaw_rate) is S.STUCK, (speed, yaw_rate)
     # Creeping 1 mm/s at 0.05 m/s asked is stuck: 2 cm in 20 s.
     m = running()
     assert walk(m, 0.0, 21.0, lambda t: (0.001 * t, 0.0, 0.0)) is S.STUCK
     # Not asked for motion (an open-loop stand, the tracker's zero command): never.
     m = running()
-    assert walk(m, 0.0, 60.0, still, asked=False) is S.MISSION
+    assert walk(m, 0.0, 60.0, still, speed=0.0) is S.MISSION
     # Teleop is the operator's to judge.
     m = SafetyMachine()
     for k in range(300):
         m.teleop(k / 10, k)
-        m.tick(k / 10, k, position=(0, 0), yaw=0.0, motion_asked=True)
+        m.tick(k / 10, k, position=(0, 0), yaw=0.0, asked_speed_mps=0.05)
     assert m.status.state is S.TELEOP
 
 
 def test_a_hold_the_gait_reports_keeps_its_own_reason():
-    m = running()  # held at the stability floor from the start: stuck as stability, at 20 s
-    assert walk(m, 0.0, 25.0, still, stability_stop=True) is S.STUCK
+    # Asked to move and standing from 0 s, held at the stability floor from 10 s: the
+    # watchdog's 20 s pass while the hold is timed; the hold says stuck at 30 s, as itself.
+    m = running()
+    assert walk(m, 0.0, 29.9, still,
+                flags=lambda t: {"stability_stop": t >= 10.0}) is S.MISSION
+    assert walk(m, 30.0, 30.1, still, flags=lambda t: {"stability_stop": True}) is S.STUCK
     assert m.status.reason is Reason.STABILITY

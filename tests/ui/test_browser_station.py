@@ -335,11 +335,15 @@ def test_eta_is_within_15_percent_of_the_real_mission_time(system, open_page,
         # doubt"); that time is part of the mission's. The page greys the ETA meanwhile.
         stops: list[str] = []
         half: list[tuple[float, float]] = []  # (robot t, ETA) once half the path is walked
+        stood = {"s": 0.0, "t": None}  # robot time stopped since then (not in the ETA)
 
         def ended():
             s = system.state(rid)
             if s is None:
                 return None
+            if half and stood["t"] is not None and s.safety.state != "mission":
+                stood["s"] += max(s.t - stood["t"], 0.0)
+            stood["t"] = s.t
             if (not half and s.safety.state == "mission" and s.mission is not None
                     and s.mission.progress >= 0.5 and s.mission.eta_s is not None):
                 half.append((s.t, s.mission.eta_s))
@@ -369,9 +373,9 @@ def test_eta_is_within_15_percent_of_the_real_mission_time(system, open_page,
             f"robot ETA {eta0:.0f} s vs real {actual:.0f} s (robot side: MissionProgress.eta_s)")
         # Half-way, the ETA has learnt the robot's pace (planning.survey.paced_eta_s).
         assert half, "no mission telemetry past half the path"
-        rest = done.t - half[0][0]
-        print(f"ETA at half the path {half[0][1]:.0f} s, real rest {rest:.0f} s: error "
-              f"{100 * (half[0][1] - rest) / rest:+.1f} %")
+        rest = done.t - half[0][0] - stood["s"]  # the time it walked the rest
+        print(f"ETA at half the path {half[0][1]:.0f} s, real rest {rest:.0f} s (and "
+              f"{stood['s']:.0f} s stopped): error {100 * (half[0][1] - rest) / rest:+.1f} %")
         assert abs(half[0][1] - rest) <= 0.15 * rest, (half[0][1], rest)
     finally:
         robot.stop()

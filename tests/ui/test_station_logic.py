@@ -338,8 +338,6 @@ def test_banner_offers_what_to_do_when_stuck_and_escapes_operator_text() -> None
     assert any("drive it out by hand" in a for a in acts)
     assert operator_actions("estopped", "estop_station") == [
         "Reset E-STOP (Drive tab) once the area is safe"]
-    # The progress watchdog's stuck (no reason from the gait) offers the same three ways.
-    assert operator_actions("stuck", "no_progress") == operator_actions("stuck", "stuck")
     from operator_ui.panels.header import REASON_TEXT
     assert set(REASON_TEXT) >= set(pm.SAFETY_REASONS)  # every reason in plain words
     html_ = safety_banner_html("r<b>", pm.SafetyInfo(state="stopped", reason="x",
