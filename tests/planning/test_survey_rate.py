@@ -132,6 +132,12 @@ def test_mission_time_of_a_two_lane_path_hand_worked() -> None:
     assert crab.walk_s == pytest.approx(8.0 / v + 0.75 / 0.05)
     assert crab.spins == 1
     assert crab.spin_s == pytest.approx(spin_time_s(math.pi - 1.2, 0.08, 0.2, five))
+    # A back-out (the mission's way on: 1 m back along the first lane, heading held, then
+    # the lane again) walks backwards: no spin to face the leg, none to face the lane after.
+    back = CoveragePath((Segment((2.0, 0.0), (1.0, 0.0), SegmentKind.DETOUR),
+                         Segment((1.0, 0.0), (4.0, 0.0), SegmentKind.SWEEP)))
+    mt = mission_time(back, 0.05, yaw=0.0, segment=0, along_m=0.0)
+    assert mt.spins == 0 and mt.walk_s == pytest.approx(4.0 / v)
     with pytest.raises(ValueError, match="segment"):
         mission_time(path, 0.05, segment=7)
     with pytest.raises(ValueError, match="speed_mps"):
