@@ -789,15 +789,7 @@ class FreeGait:
                     if dh > 1e-12:
                         q[:2] += d[:2] * (step_h / dh)
                     dz = p.lift_speed * dt
-                    # Down to the target's height (H_3/2 above its ground) in the last ticks
-                    # of the horizontal move, not at once: the swing keeps its lift height
-                    # over the ground it passes, which the gait does not know (on rough
-                    # ground a foot lowered at once struck a 3 cm bump on its way, inside a
-                    # mine's radius). Up at once. Both end on the tick they did.
-                    ticks_h = math.ceil(dh / (p.move_speed * dt) - 1e-9)
-                    ticks_v = math.ceil(-float(d[2]) / dz - 1e-9)
-                    if d[2] >= 0.0 or ticks_v >= ticks_h:
-                        q[2] += min(max(float(d[2]), -dz), dz)
+                    q[2] += min(max(float(d[2]), -dz), dz)
                     r = g - q
                     if math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) < 1e-9:
                         tr.reached[k] = True

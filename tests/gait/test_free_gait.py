@@ -311,22 +311,3 @@ def test_a_leg_whose_stride_band_is_forbidden_keeps_its_foothold_while_the_other
     for other in set(laid) - {leg}:
         assert down[other][0] - pose.x > ROBOT.work_volumes[other].x_range[0] + 0.1
     assert not terrain.forbidden(np.array(list(down.values())), 0.0).any()
-
-
-def test_a_swing_keeps_its_lift_height_over_the_ground_it_passes() -> None:
-    """Phase 2 (thesis 3.6.2) ends H_3/2 above the target's ground; a foot that went down to
-    it at once swung 0.045 m above ground it does not know — on MuJoCo's rough ground one
-    struck a 3 cm bump on its way, inside a mine's radius. It now keeps H_1 (0.07 m) over
-    the move and goes down only as late as the rest of the move allows."""
-    p = GaitParams()
-    outs = drive(FreeGait(ROBOT, p, TerrainMap()), None, 8.0)
-    z = np.array([ROBOT.standing_height + o.feet_body[0, 2] for o in outs])  # flat ground
-    moving = np.array([o.phases[0] == LegPhase.MOVE for o in outs])
-    first = np.flatnonzero(moving)
-    run = first[: np.argmax(np.diff(first) > 1) + 1] if np.any(np.diff(first) > 1) else first
-    assert len(run) >= 5, run  # the first transfer's phase 2
-    # Over all but its last ticks the foot is at the lift height, and it ends at H_3/2.
-    descent = p.lift_height - p.max_descent / 2
-    late = int(np.ceil(descent / (p.lift_speed * 0.1))) + 1
-    assert np.allclose(z[run[:-late]], p.lift_height, atol=1e-6), z[run]
-    assert z[run[-1]] == pytest.approx(p.max_descent / 2, abs=p.lift_speed * 0.1 + 1e-9)
