@@ -47,7 +47,6 @@ from robot_server.localization.odometry import (
     LegOdometry,
     PoseEstimate,
     compose,
-    frame_period,
     sigma_xy,
     world_covariance,
 )
@@ -242,7 +241,7 @@ class DeadReckoningStep:
     method's slide ``slide_m``; ``dyaw_feet`` [rad] from the feet; ``compass_yaw`` [rad] (eq.
     6.18–6.19, nan without compass); ``filtered_yaw`` [rad] (eq. 6.3–6.4); ``lifts`` tripod lifts
     in this frame; ``feet`` support feet used; ``blind_s`` [s] the frame's duration when
-    the odometry saw none of its motion (``OdometryStep.blind``), else 0."""
+    the odometry saw none of its motion (``OdometryStep.blind_s``), else 0."""
 
     dx_b: float
     dy_b: float
@@ -263,16 +262,12 @@ class DeadReckoningFrontEnd:
         self.odometry = LegOdometry(robot, config.min_support_feet)
         self.filter = HeadingFilter(config.heading_filter)
         self.roll = RollMethod(config.roll_method) if config.use_roll_method else None
-        self._lifted = np.zeros(6, bool)
         self._yaw_feet = config.yaw0
-        self._t: float | None = None
 
     def step(self, frame: SensorFrame) -> DeadReckoningStep:
         """Process one frame."""
-        st = self.odometry.step(frame.joint_angles, frame.contact)
+        st = self.odometry.step(frame.joint_angles, frame.contact, frame.t)
         contact = np.asarray(frame.contact, bool)
-        lifts = int(np.any(~contact & ~self._lifted))
-        self._lifted = ~contact
         self._yaw_feet = wrap_scalar(float(self._yaw_feet + st.dyaw))
         if frame.compass_v is not None:
             cy = float(self.config.compass.heading(*frame.compass_v))
@@ -286,10 +281,8 @@ class DeadReckoningFrontEnd:
         slide = 0.0
         if self.roll is not None and frame.inclinometer is not None:
             slide = self.roll.update(contact, float(frame.inclinometer[0]))
-        blind_s = frame_period(self._t, frame.t) if st.blind else 0.0
-        self._t = frame.t
-        return DeadReckoningStep(st.dx_b, st.dy_b + slide, st.dyaw, cy, fy, slide, lifts, st.feet,
-                                 blind_s)
+        return DeadReckoningStep(st.dx_b, st.dy_b + slide, st.dyaw, cy, fy, slide, st.lifts,
+                                 st.feet, st.blind_s)
 
 
 class DeadReckoningLocalizer:

@@ -183,7 +183,10 @@ class OdometryStep:
     """One odometry increment in the previous body frame: ``dx_b``, ``dy_b`` [m], ``dyaw``
     [rad]; ``feet`` used; ``ok`` False when fewer than ``min_support_feet`` stayed down (then
     the increment is zero) or on the first frame; ``blind`` the former (the body moved
-    unseen: ``DeadReckoningNoise.blind_var_m2_per_s``)."""
+    unseen: ``DeadReckoningNoise.blind_var_m2_per_s``) and ``blind_s`` [s] the frame's
+    duration then (0 without frame times); ``lifts`` 1 when a tripod lifted in this frame
+    (a foot off the ground that was down: the load transfer of
+    ``DeadReckoningNoise.along_var_per_lift``), else 0."""
 
     dx_b: float
     dy_b: float
@@ -191,6 +194,8 @@ class OdometryStep:
     feet: int
     ok: bool
     blind: bool = False
+    blind_s: float = 0.0
+    lifts: int = 0
 
 
 class LegOdometry:
@@ -205,29 +210,33 @@ class LegOdometry:
         self.min_support_feet = min_support_feet
         self._feet: np.ndarray | None = None
         self._contact: np.ndarray | None = None
+        self._lifted = np.zeros(6, bool)
+        self._t: float | None = None
 
-    def step(self, joint_angles: np.ndarray, contact: np.ndarray) -> OdometryStep:
-        """Increment since the previous call from encoder angles (6, 3) [rad] and contacts (6,)."""
+    def step(self, joint_angles: np.ndarray, contact: np.ndarray,
+             t: float | None = None) -> OdometryStep:
+        """Increment since the previous call from encoder angles (6, 3) [rad] and contacts
+        (6,) at time ``t`` [s] (None: unknown, and a blind frame's ``blind_s`` is 0)."""
         feet = self.robot.forward_kinematics(np.asarray(joint_angles, float))
         contact = np.asarray(contact, bool)
+        lifts = int(np.any(~contact & ~self._lifted))
+        self._lifted = ~contact
+        t_prev, self._t = self._t, t
         if self._feet is None or self._contact is None:
             self._feet, self._contact = feet, contact
-            return OdometryStep(0.0, 0.0, 0.0, int(contact.sum()), False)
+            return OdometryStep(0.0, 0.0, 0.0, int(contact.sum()), False, lifts=lifts)
         both = contact & self._contact
         n = int(both.sum())
         if n < self.min_support_feet:
-            out = OdometryStep(0.0, 0.0, 0.0, n, False, blind=True)
+            blind_s = 0.0 if t is None or t_prev is None else max(0.0, t - t_prev)
+            out = OdometryStep(0.0, 0.0, 0.0, n, False, blind=True, blind_s=blind_s,
+                               lifts=lifts)
         else:
             # The support feet are world-fixed: previous body frame ← current body frame.
             dx, dy, dpsi = rigid_fit_2d(feet[both], self._feet[both])
-            out = OdometryStep(dx, dy, dpsi, n, True)
+            out = OdometryStep(dx, dy, dpsi, n, True, lifts=lifts)
         self._feet, self._contact = feet, contact
         return out
-
-
-def frame_period(t_prev: float | None, t: float) -> float:
-    """[s] since the previous frame at ``t_prev`` (0 for the first)."""
-    return 0.0 if t_prev is None else max(0.0, t - t_prev)
 
 
 def compose(x: float, y: float, yaw: float, dx_b: float, dy_b: float) -> tuple[float, float]:
@@ -273,23 +282,16 @@ class OdometryLocalizer:
         self.odometry = LegOdometry(robot, self.config.min_support_feet)
         self.x, self.y, self.yaw = self.config.x0, self.config.y0, self.config.yaw0
         self.P = np.zeros((3, 3))
-        self._lifted = np.zeros(6, bool)
-        self._t: float | None = None
 
     def update(self, frame: SensorFrame) -> PoseEstimate:
         """Integrate one frame's odometry increment; P grows with the body-frame noise."""
-        st = self.odometry.step(frame.joint_angles, frame.contact)
-        contact = np.asarray(frame.contact, bool)
-        lifts = int(np.any(~contact & ~self._lifted))
-        self._lifted = ~contact
+        st = self.odometry.step(frame.joint_angles, frame.contact, frame.t)
         self.x, self.y = compose(self.x, self.y, self.yaw, st.dx_b, st.dy_b)
         c, s = np.cos(self.yaw), np.sin(self.yaw)
         F = np.array([[1, 0, -s * st.dx_b - c * st.dy_b], [0, 1, c * st.dx_b - s * st.dy_b],
                       [0, 0, 1]])
-        blind_s = frame_period(self._t, frame.t) if st.blind else 0.0
-        self._t = frame.t
-        Q = world_covariance(self.config.noise.body_covariance(st.dx_b, st.dy_b, st.dyaw, lifts,
-                                                               blind_s), self.yaw)
+        Q = world_covariance(self.config.noise.body_covariance(st.dx_b, st.dy_b, st.dyaw,
+                                                               st.lifts, st.blind_s), self.yaw)
         self.P = F @ self.P @ F.T + Q
         self.yaw = float((self.yaw + st.dyaw + np.pi) % (2 * np.pi) - np.pi)
         return PoseEstimate(frame.t, self.x, self.y, self.yaw, self.P.copy(),
