@@ -167,6 +167,6 @@ def plan_lift(
         return LiftDecision(1 - x, cond, ell)
     if me_other[x] > params.me_min:
         return LiftDecision(x, cond, ell)
-    if k_trip[x] <= 0.0 and me_other[1 - x] > params.me_min:
+    if (min(k_trip) <= 0.0 or exhausted) and me_other[1 - x] > params.me_min:
         return LiftDecision(1 - x, cond, ell)
     return LiftDecision(None, -1, ell)

@@ -67,6 +67,11 @@ foot in the air."""
 _RETRACT_SPEED_MPS = 0.02
 """[m/s] how fast the body steps back to where a tripod lifted off (``_Transfer.retracting``)."""
 
+_SWING_SAMPLES = 9
+"""Points along a swinging foot's straight way to its target checked against the safety
+discs (``FreeGait._mark_over_zone``); 9 over a stride of at most ~0.3 m: 4 cm apart, less
+than the smallest safety radius."""
+
 _LAND_GRID_M = 0.01
 """[m] grid over a work volume on which ``_return_to_liftoff`` looks for a landing point."""
 
@@ -85,6 +90,9 @@ class _Transfer:
     """[m] phase-3 descent so far, relative to the ground (body-frame z also moves with the
     height and levelling control, which must not count as searching for ground)."""
     reached: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    over_zone: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    """Legs whose way to their target passes over a safety disc (``FreeGait._mark_over_zone``):
+    they keep their lift height until the last ticks of phase 2."""
     landed: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     failed: bool = False
     static: bool = False  # search as if the body stood still (it was stopped mid-phase 2)
@@ -142,6 +150,12 @@ class FreeGait:
         self._rows6 = volume_bounds_list(self._lo, self._hi, self._z_lo, self._z_hi)
         self._me_memo: dict[bytes, float] = {}
         self._cand_cache: dict[tuple[int, float], np.ndarray] = {}
+        # Each work volume's horizontal grid (body frame), where a foot may be put down.
+        self._land_grid = []
+        for lo, hi in zip(self._lo + 1e-6, self._hi - 1e-6, strict=True):
+            gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, _LAND_GRID_M),
+                                 np.arange(lo[1], hi[1] + 1e-9, _LAND_GRID_M))
+            self._land_grid.append(np.column_stack([gx.ravel(), gy.ravel()]))
         self.reset(initial_feet_body)
 
     # ------------------------------------------------------------------ public
@@ -164,6 +178,8 @@ class FreeGait:
         """The tripod whose last transfer went back down on its lift-off footholds."""
         self._gated = False
         """The last tick's speed gating held the body for kinematic travel, six feet down."""
+        self._boxed_said = False
+        """The event of a tripod not lifted (``_boxed_in``) was given for this hold."""
         self._last_choice: FootholdChoice | None = None
         self._hip_band: tuple[float, float] | None = None
         self.transfers_started: list[tuple[float, int]] = []
@@ -209,11 +225,27 @@ class FreeGait:
         self._hover = np.where(in_support & ~contact, self._hover + 1, 0)
         # 2. lift-off planner, both tripods supporting. Not on the tick the last foot came
         # down: the feet that just touched must take load before the other tripod goes.
+        boxed: list[int] = []
         if tr is None and moving and not just_landed:
             last = self.transfers_started[-1][1] if self.transfers_started else None
             dec = plan_lift(feet, self._lo, self._hi, v_cmd, w_cmd, spin, p, last,
                             avoid=self._failed_tripod, exhausted=self._gated)
-            if dec.tripod is not None:
+            boxed = ([] if dec.tripod is None
+                     else self._boxed_in(dec.tripod, sensed.pose, v_cmd * p.t1))
+            if boxed:
+                # A leg with nowhere to land but where it stands: lifted, it would hang
+                # there while the body walks on in phase 1 and its foothold goes out of
+                # reach (a tripod in the air for good, and every back-out with it). The
+                # robot stays on six feet — the body walks on while it has travel, which
+                # may take the volume off the disc — and, once held, is stopped for the
+                # foothold: it can be sent back.
+                if not self._boxed_said:
+                    events.append(f"tripod {dec.tripod + 1} not lifted: the whole work volume "
+                                  f"of {', '.join(LEG_NAMES[leg] for leg in boxed)} lies in "
+                                  "a zone's safety disc")
+                self._boxed_said = True
+            elif dec.tripod is not None:
+                self._boxed_said = False
                 # The tripod that stays presses its hovering feet down first.
                 if not self._press_hovering(1 - dec.tripod, events):
                     self._lift(dec.tripod, sensed)
@@ -232,6 +264,8 @@ class FreeGait:
             stop = self._gate(twist, support, dt)
             if stop != StopReason.NONE:
                 twist[[0, 1, 5]] = 0.0
+            if boxed and stop == StopReason.KINEMATIC:
+                stop = StopReason.NO_FOOTHOLD
         self._gated = stop == StopReason.KINEMATIC and self._tr is None
         if tr is not None and tr.retracting and moving:
             back = self._retract_twist(tr, sensed.pose, _RETRACT_SPEED_MPS, dt)
@@ -494,7 +528,37 @@ class FreeGait:
             tr.target[k] = (choice.landing[k][0], choice.landing[k][1], f[2])
             tr.reached[k] = False
         tr.choice = choice
+        self._mark_over_zone(tr, pose)
         return True
+
+    def _boxed_in(self, tripod: int, pose: BodyPose, ahead: np.ndarray) -> list[int]:
+        """Legs of ``tripod`` whose whole work volume (``_land_grid``) lies in safety discs
+        grown by the placement margin, with the body at ``pose`` moved on by ``ahead`` (2,)
+        [m, body frame] (where phase 1 will have carried it: the search is made there).
+        Lifted, such a leg can only come back down where it stood. Unswept ground does not
+        count: the arm may sweep it yet."""
+        out = []
+        for leg in TRIPODS[tripod]:
+            _, world = self._ground(pose, self._land_grid[leg] + ahead)
+            if self.terrain.in_safety_disc(world, self.params.placement_margin).all():
+                out.append(leg)
+        return out
+
+    def _mark_over_zone(self, tr: _Transfer, pose: BodyPose) -> None:
+        """Which feet in the air pass over a safety disc (grown by the placement margin) on
+        the straight way from where they are to their targets (``_Transfer.over_zone``).
+        Phase 2 goes down to H_3/2 above the target's ground at once, and the gait does not
+        know the ground it passes: on MuJoCo's rough ground a foot swinging past a mine at
+        that height struck a 3 cm bump 3.6 cm from the mine's centre. Elsewhere a bump
+        struck is a stumble on swept ground; over a zone the foot keeps its lift height."""
+        assert self._feet is not None
+        legs = list(tr.legs)
+        a = pose.to_world(self._feet[legs])[:, :2]
+        b = pose.to_world(tr.target)[:, :2]
+        u = np.linspace(0.0, 1.0, _SWING_SAMPLES)[None, :, None]
+        way = a[:, None, :] + u * (b - a)[:, None, :]
+        tr.over_zone = self.terrain.in_safety_disc(way, self.params.placement_margin).any(
+            axis=1)
 
     def _settle_targets(self, tr: _Transfer, sensed: SensedState, events: list[str]) -> None:
         """The body is held still in phase 2: landing points planned ahead of a work volume
@@ -512,6 +576,7 @@ class FreeGait:
             events.append("phase 2 with the body held: footholds searched again")
             return
         tr.target[idx, :2] = clipped
+        self._mark_over_zone(tr, sensed.pose)
 
     def _advance_transfer(
         self, tr: _Transfer, contact: np.ndarray, sensed: SensedState, v: np.ndarray,
@@ -643,11 +708,7 @@ class FreeGait:
             # the next one could not lift (the 6 m × 5 m survey, seed 1: stuck for good).
             return False
         for j in np.flatnonzero(bad):
-            leg = legs[j]
-            lo, hi = self._lo[leg] + 1e-6, self._hi[leg] - 1e-6
-            gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, _LAND_GRID_M),
-                                 np.arange(lo[1], hi[1] + 1e-9, _LAND_GRID_M))
-            cand = np.column_stack([gx.ravel(), gy.ravel()])
+            cand = self._land_grid[legs[j]]
             ok = ~forbidden(cand)
             if not ok.any():
                 return False
@@ -659,6 +720,7 @@ class FreeGait:
         for j, k in enumerate(idx):
             tr.target[k] = (body[j, 0], body[j, 1], z[j])
             tr.reached[k] = False
+        self._mark_over_zone(tr, sensed.pose)
         tr.stage, tr.returning = "move", True
         events.append(f"no valid foothold for {self.params.search_patience_s:.0f} s: tripod "
                       f"{tr.tripod + 1} returns to the footholds it lifted off from")
@@ -789,7 +851,13 @@ class FreeGait:
                     if dh > 1e-12:
                         q[:2] += d[:2] * (step_h / dh)
                     dz = p.lift_speed * dt
-                    q[2] += min(max(float(d[2]), -dz), dz)
+                    # Over a zone (``_mark_over_zone``) down to the target's height only in
+                    # the last ticks of the horizontal move, one early: the target rides
+                    # with the height control, and both must end on the tick they did.
+                    if (d[2] >= 0.0 or not tr.over_zone[k]
+                            or math.ceil(-float(d[2]) / dz - 1e-9) + 1
+                            >= math.ceil(dh / (p.move_speed * dt) - 1e-9)):
+                        q[2] += min(max(float(d[2]), -dz), dz)
                     r = g - q
                     if math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) < 1e-9:
                         tr.reached[k] = True

@@ -67,8 +67,9 @@ def test_zero_command_holds_still_and_says_so() -> None:
 
 
 def drive(gait: FreeGait, hole: tuple[float, float, float] | None, duration: float,
-          speed: float = 0.025, dt: float = 0.1) -> list:
-    """Open-loop drive with scripted contacts (module docstring)."""
+          speed: float = 0.025, dt: float = 0.1, world_feet: list | None = None) -> list:
+    """Open-loop drive with scripted contacts (module docstring); ``world_feet`` collects
+    the feet's world points (6, 3) of every tick."""
     pose = BodyPose(0.0, 0.0, ROBOT.standing_height)
     feet = ROBOT.nominal_feet()
     contact = np.ones(6, bool)
@@ -82,6 +83,8 @@ def drive(gait: FreeGait, hole: tuple[float, float, float] | None, duration: flo
                         pose.z, 0.0, 0.0, pose.yaw + v[5] * dt)
         feet = out.feet_body
         world = pose.to_world(feet)
+        if world_feet is not None:
+            world_feet.append(world)
         contact = world[:, 2] <= 1e-9
         if hole is not None:
             contact &= np.hypot(world[:, 0] - hole[0], world[:, 1] - hole[1]) > hole[2]
@@ -115,6 +118,66 @@ def test_failed_touchdown_declares_a_zone_and_lands_elsewhere() -> None:
     for o in outs:
         assert np.isfinite(o.feet_body).all()
         assert o.stability_margin > params.me_min
+
+
+def _swings(world_feet: list, leg: int) -> list[tuple[int, int]]:
+    """(lift-off tick, touchdown tick) of each transfer of ``leg`` in a ``drive`` trace."""
+    air = np.array([w[leg, 2] > 1e-9 for w in world_feet], int)
+    return list(zip(np.flatnonzero(np.diff(air) == 1) + 1,
+                    np.flatnonzero(np.diff(air) == -1) + 1, strict=False))
+
+
+def test_a_foot_swinging_over_a_zone_keeps_its_lift_height_until_it_is_past() -> None:
+    """Phase 2 goes down to H_3/2 above the target's ground at once (3.6); over a safety
+    disc the foot keeps its lift height H_1 and goes down only in the last ticks (on rough
+    ground a foot at H_3/2 struck a bump inside a mine's radius, docs/coverage.md §6)."""
+    params = GaitParams()
+    leg = 1  # FR: the second tripod's first transfer is a full stride (0.38 m)
+    free: list = []
+    drive(FreeGait(ROBOT, params, TerrainMap()), None, 10.0, world_feet=free)
+    up, down = _swings(free, leg)[0]
+    fr = np.array([w[leg] for w in free])
+    mid = 0.5 * (fr[up - 1] + fr[down])
+    # Without a zone the foot crosses the middle of its way at H_3/2 (the thesis's phase 2).
+    crossing = up + int(np.argmin(np.hypot(*(fr[up:down, :2] - mid[:2]).T)))
+    assert fr[crossing, 2] == pytest.approx(params.max_descent / 2, abs=0.005)
+
+    terrain = TerrainMap()
+    terrain.add_forbidden(float(mid[0]), float(mid[1]), 0.02, 0.04)  # its disc over the way only
+    near: list = []
+    drive(FreeGait(ROBOT, params, terrain), None, 10.0, world_feet=near)
+    fr = np.array([w[leg] for w in near])
+    over = np.hypot(fr[:, 0] - mid[0], fr[:, 1] - mid[1]) < 0.04 + params.placement_margin
+    assert over.any() and (fr[over, 2] > 1e-9).all()  # it passed the disc in the air ...
+    assert fr[over, 2].min() >= params.lift_height - 1e-6  # ... at its lift height
+    # ... and landed on the tick it did without the zone, where it did.
+    up2, down2 = _swings(near, leg)[0]
+    assert (up2, down2) == (up, down)
+    assert fr[down2] == pytest.approx(np.array([w[leg] for w in free])[down], abs=1e-6)
+
+
+def test_a_tripod_with_a_leg_that_has_nowhere_to_land_is_not_lifted() -> None:
+    """A zone's safety disc over a leg's whole work volume: lifted, the leg could only come
+    back where it stood, and the body walks on in phase 1 — its foothold out of reach, the
+    tripod hung in the air for good (MuJoCo, the 6 m × 5 m survey, seed 8). The tripod stays
+    down; the body walks on while it has travel, then stops for the foothold on six feet."""
+    params = GaitParams()
+    free = drive(FreeGait(ROBOT, params, TerrainMap()), None, 4.0)
+    assert any(o.phases[3] != LegPhase.SUPPORT for o in free)  # without the zone it lifts
+
+    # MR's volume (x in [-0.18, 0.18], y in [-0.56, -0.44]) is in the disc wherever its
+    # 0.18 m of travel takes the body; FR's and RR's keep free ground beyond it.
+    terrain = TerrainMap()
+    terrain.add_forbidden(0.18, -0.5, 0.05, 0.37)
+    outs = drive(FreeGait(ROBOT, params, terrain), None, 20.0)
+    assert all(o.phases[k] == LegPhase.SUPPORT for o in outs for k in TRIPODS[0])
+    said = {e for o in outs for e in o.events if "not lifted" in e}
+    assert said == {"tripod 1 not lifted: the whole work volume of MR lies in a zone's "
+                    "safety disc"}
+    assert outs[-1].stop_reason == StopReason.NO_FOOTHOLD
+    assert outs[-1].support.all()
+    # It walked on first: MR's foot went back most of its volume (0 → −0.16 of −0.18 m).
+    assert outs[-1].feet_body[3, 0] < -0.15
 
 
 def _lift_off(dip: tuple[int, float] | None, flicker: int | None = None,

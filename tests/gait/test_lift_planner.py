@@ -60,3 +60,23 @@ def test_a_body_the_speed_gating_holds_lifts_a_tripod() -> None:
     assert plan_lift(feet, LO, HI, V, 0.0, False, p).tripod is None
     dec = plan_lift(feet, LO, HI, V, 0.0, False, p, exhausted=True)
     assert dec.tripod == 0 and dec.condition == 2
+
+
+def test_a_blocked_body_lifts_the_tripod_that_can_when_the_one_due_cannot() -> None:
+    # MuJoCo's rough ground (the L field, seed 3): a spin in place with six feet down, the
+    # middle-right foot at its volume's front wall (travel used up; its tripod, 0,
+    # transferred last). The spin's rule lifts the other tripod (3.10.2), but tripod 0 alone
+    # leaves ME = 0.045 m < ME_min; tripod 1 alone keeps 0.133 m. Waiting changed nothing
+    # (the body cannot turn): the robot stood "held at the stability floor" for good.
+    # Tripod 0 lifts again instead and takes a stance from which the spin goes on.
+    p = GaitParams()
+    feet = np.array([[0.592, 0.344, -0.32], [0.283, -0.423, -0.328], [-0.043, 0.543, -0.3],
+                     [0.18, -0.475, -0.285], [-0.252, 0.418, -0.253], [-0.427, -0.357, -0.3]])
+    omega = -0.044
+    dec = plan_lift(feet, LO, HI, np.zeros(2), omega, True, p, last=0)
+    assert dec.tripod == 0
+    # Where the due tripod can lift, it does: the middle-right foot 3 cm back keeps
+    # tripod 0 alone at ME 0.058 m, and the spin alternates as the thesis has it.
+    roomy = feet.copy()
+    roomy[3, 0] = 0.15
+    assert plan_lift(roomy, LO, HI, np.zeros(2), omega, True, p, last=0).tripod == 1
