@@ -538,9 +538,16 @@ class FreeGait:
         Lifted, such a leg can only come back down where it stood. Unswept ground does not
         count: the arm may sweep it yet."""
         out = []
+        margin = self.params.placement_margin
         for leg in TRIPODS[tripod]:
-            _, world = self._ground(pose, self._land_grid[leg] + ahead)
-            if self.terrain.in_safety_disc(world, self.params.placement_margin).all():
+            grid = self._land_grid[leg] + ahead
+            # One free point frees the leg: the grid's middle first (a lift decision every
+            # second or two, and every tick while held), the whole grid only if it is in.
+            _, mid = self._ground(pose, grid[len(grid) // 2])
+            if not self.terrain.in_safety_disc(mid, margin):
+                continue
+            _, world = self._ground(pose, grid)
+            if self.terrain.in_safety_disc(world, margin).all():
                 out.append(leg)
         return out
 
