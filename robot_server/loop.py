@@ -118,11 +118,12 @@ def truth_estimate(frame: SensorFrame) -> PoseEstimate:
 
 def sensed_state(robot: SILO6, frame: SensorFrame, estimate: PoseEstimate,
                  terrain_height: Callable[[np.ndarray], np.ndarray] | None,
-                 trust_truth: bool) -> SensedState:
+                 trust_truth: bool, pose_doubt: bool = False) -> SensedState:
     """What the gait is told: the estimated pose (x, y, yaw from localization; roll and pitch
     from the inclinometer; height from the terrain map under the supporting feet), the
     measured feet (FK of the encoders) and the contact switches. ``trust_truth``: the
-    simulator's true pose instead (``localization: truth``)."""
+    simulator's true pose instead (``localization: truth``). ``pose_doubt``: the robot is
+    stopped for its localization (``SensedState.pose_doubt``)."""
     feet_body = robot.forward_kinematics(frame.joint_angles)
     if trust_truth and frame.truth is not None:
         pose = frame.truth
@@ -137,7 +138,8 @@ def sensed_state(robot: SILO6, frame: SensorFrame, estimate: PoseEstimate,
         z = _body_height(robot, feet_body, frame.contact, estimate, roll, pitch, terrain_height)
         pose = BodyPose(estimate.x, estimate.y, z, roll, pitch, estimate.yaw)
     return SensedState(t=frame.t, pose=pose, feet_body=feet_body,
-                       contact=np.asarray(frame.contact, bool), roll=roll, pitch=pitch)
+                       contact=np.asarray(frame.contact, bool), roll=roll, pitch=pitch,
+                       pose_doubt=pose_doubt)
 
 
 def _body_height(robot: SILO6, feet_body: np.ndarray, contact: np.ndarray,
@@ -312,8 +314,14 @@ class RobotLoop:
                 if det.event:
                     level = "warning" if det.event.startswith("stopped") else "info"
                     self.event(level, "sweep_lead", det.event)
+            # Stopped for its localization, the robot does not set a foot down where its
+            # pose says (a tripod in the air waits); an operator driving by hand has taken
+            # that over.
+            st = self.safety.status
+            doubt = st.state is SafetyState.STOPPED and st.reason in (Reason.INTEGRITY,
+                                                                     Reason.LOCALIZATION)
             sensed = sensed_state(self.robot, frame, est, self.terrain.height,
-                                  self.localizer is None)
+                                  self.localizer is None, pose_doubt=doubt)
             gait = self.gait.step(command, sensed, dt)
             q, reachable = self.robot.inverse_kinematics(gait.feet_body)
             self._last_q = np.array(q, float)

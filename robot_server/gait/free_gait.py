@@ -72,6 +72,11 @@ _SWING_SAMPLES = 9
 discs (``FreeGait._mark_over_zone``); 9 over a stride of at most ~0.3 m: 4 cm apart, less
 than the smallest safety radius."""
 
+_STUMBLE_LAND_M = 0.02
+"""[m] a foot in phase 2 that meets the ground this close to its target (horizontally), on
+ground the search allows, has landed (``FreeGait._advance_transfer``); farther away it
+has struck a bump on its way and is lifted clear."""
+
 _LAND_GRID_M = 0.01
 """[m] grid over a work volume on which ``_return_to_liftoff`` looks for a landing point."""
 
@@ -90,6 +95,10 @@ class _Transfer:
     """[m] phase-3 descent so far, relative to the ground (body-frame z also moves with the
     height and levelling control, which must not count as searching for ground)."""
     reached: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    stumbled: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    """Legs in phase 2 whose contact sensor reads the ground short of their target: a bump
+    on the way (``FreeGait._advance_transfer``); they rise with the ground under them
+    instead of pushing on, and keep their height until the last ticks (``over_zone``)."""
     over_zone: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     """Legs whose way to their target passes over a safety disc (``FreeGait._mark_over_zone``):
     they keep their lift height until the last ticks of phase 2."""
@@ -112,6 +121,9 @@ class _Transfer:
     """No valid foothold for ``GaitParams.search_patience_s``: the tripod goes back down on
     the footholds it lifted off from, with the body held, so that the robot stands on six
     feet and can be commanded elsewhere."""
+    doubt: bool = False
+    """The pose is in doubt (``SensedState.pose_doubt``): the legs still in the air hold
+    their lift height; they search again once it is trusted (``FreeGait._hold_in_air``)."""
 
 
 class FreeGait:
@@ -210,7 +222,14 @@ class FreeGait:
 
         # 1. transfer: touchdowns, failures, phase changes, foothold search
         tr = self._tr
-        if tr is not None:
+        if tr is not None and sensed.pose_doubt and not tr.landed.all():
+            stop = self._hold_in_air(tr, events)
+            just_landed = False
+        elif tr is not None:
+            if tr.doubt:
+                tr.doubt = False
+                events.append(f"pose trusted again: tripod {tr.tripod + 1} searches its "
+                              "footholds at the pose now estimated")
             stop = self._advance_transfer(tr, contact, sensed, v_cmd, w_cmd, spin,
                                           events, touchdowns)
             just_landed = bool(tr.landed.all())
@@ -567,6 +586,32 @@ class FreeGait:
         tr.over_zone = self.terrain.in_safety_disc(way, self.params.placement_margin).any(
             axis=1)
 
+    def _hold_in_air(self, tr: _Transfer, events: list[str]) -> StopReason:
+        """The pose is in doubt with ``tr`` in the air: its targets were chosen, and ride
+        on, in the body frame, so a body that slid unseen would set its feet down where the
+        search never looked (MuJoCo's rough ground, the L field, seed 0: the support tripod
+        slid 0.19 m and turned 12°, the robot stopped for its integrity 0.6 s in, and the
+        tripod finished its transfer — a foot 3.5 cm from an alarmed mine's centre). The
+        legs still in the air go back to phase 1 and hold their lift height, the body held;
+        when the pose is trusted again they search at the pose then estimated (3.9). The
+        feet already down keep their footholds."""
+        assert self._feet is not None
+        if not tr.doubt:
+            tr.doubt = True
+            for k, leg in enumerate(tr.legs):
+                if tr.landed[k]:
+                    continue
+                self._phase[leg] = LegPhase.LIFT
+                tr.lift_z[k] = min(max(tr.lift_z[k], self._feet[leg, 2]),
+                                   self._z_hi[leg] - _Z_MARGIN)
+            tr.stage = "lift"
+            tr.reached[:] = False
+            tr.returning = tr.retracting = tr.static = False
+            tr.search_failed_t = None
+            events.append(f"pose in doubt: tripod {tr.tripod + 1} holds its feet in the air "
+                          "until the pose is trusted again")
+        return StopReason.POSE_DOUBT
+
     def _settle_targets(self, tr: _Transfer, sensed: SensedState, events: list[str]) -> None:
         """The body is held still in phase 2: landing points planned ahead of a work volume
         (F' = F + a·R_T2, eq. 3.20) will not come within reach. Move them to the nearest
@@ -635,7 +680,22 @@ class FreeGait:
             for k, leg in enumerate(legs):
                 if tr.landed[k]:
                     continue
-                if contact[leg] and (tr.stage == "descend" or tr.reached[k]):
+                near = contact[leg] and tr.stage == "move" and not tr.reached[k] and (
+                    self._lands_short(tr, k, sensed.pose))
+                if contact[leg] and tr.stage == "move" and not tr.reached[k] and not near:
+                    # A bump on the way: pushed on at H_3/2, a position-controlled foot
+                    # held by the ground drives the body instead — MuJoCo's rough ground,
+                    # the L field, seed 0: RR struck a 3 cm bump in phase 2 and dragged
+                    # the body and its three support feet 0.19 m, a 12° turn, unseen by
+                    # odometry (its integrity stop came 0.6 s later).
+                    if not tr.stumbled[k]:
+                        d = np.hypot(*(tr.target[k, :2] - self._feet[leg, :2]))
+                        events.append(f"{LEG_NAMES[leg]} struck the ground {d:.2f} m short "
+                                      "of its foothold: lifted clear")
+                    tr.stumbled[k] = tr.over_zone[k] = True
+                    continue
+                tr.stumbled[k] = False
+                if contact[leg] and (tr.stage == "descend" or tr.reached[k] or near):
                     tr.landed[k] = True
                     self._phase[leg] = LegPhase.WAIT
                     # The foot stopped where it met the ground, up to V_3·dt short of its
@@ -681,6 +741,16 @@ class FreeGait:
         if tr.returning and stop == StopReason.NONE:
             stop = StopReason.NO_FOOTHOLD  # the body waits on the way back down
         return stop
+
+    def _lands_short(self, tr: _Transfer, k: int, pose: BodyPose) -> bool:
+        """Leg ``k`` of ``tr``, in phase 2 with its contact closed, has met the ground within
+        ``_STUMBLE_LAND_M`` of its target on ground the foothold search allows (higher
+        ground than the map's: it lands there rather than lifting off it again)."""
+        assert self._feet is not None
+        foot = self._feet[tr.legs[k]]
+        if math.hypot(*(tr.target[k, :2] - foot[:2])) > _STUMBLE_LAND_M:
+            return False
+        return not bool(self._forbidden_fn(pose)(foot[None, :2])[0])
 
     def _return_to_liftoff(self, tr: _Transfer, sensed: SensedState,
                            events: list[str]) -> bool:
@@ -849,6 +919,13 @@ class FreeGait:
                         # Phase 3: world-vertical descent at V_3 relative to the ground.
                         q[2] -= p.descent_speed * dt
                         tr.descended[k] += p.descent_speed * dt
+                        new[leg] = q
+                        continue
+                    if tr.stumbled[k]:
+                        # On a bump: carried with the ground, rising at V_1 until clear.
+                        q = feet[leg] + ground[leg]
+                        q[2] = min(feet[leg, 2] + p.lift_speed * dt,
+                                   self._z_hi[leg] - _Z_MARGIN)
                         new[leg] = q
                         continue
                     d = g - feet[leg]

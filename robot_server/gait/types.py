@@ -50,6 +50,9 @@ class StopReason(StrEnum):
     TOUCHDOWN_FAILED = "touchdown_failed"
     NO_FOOTHOLD = "no_valid_foothold"
     COMMANDED = "commanded_zero_speed"
+    POSE_DOUBT = "pose_in_doubt"
+    """A tripod in the air holds its feet there: the pose is in doubt
+    (``SensedState.pose_doubt``)."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,11 @@ class SensedState:
     - ``feet_body`` (6, 3) [m] measured foot points in the body frame (encoders + FK).
     - ``contact`` (6,) bool foot contact sensors.
     - ``roll``, ``pitch`` [rad] body attitude (inclinometer), for levelling (eq. 3.19).
+    - ``pose_doubt``: the pose may be wrong by more than the feet's margin to a zone or to
+      unswept ground (the robot is stopped for its localization: protection level over the
+      alert limit, an integrity alarm, the position budget exceeded). A tripod in the air
+      then holds its feet up and touches down only once the pose is trusted again, on
+      footholds searched at that pose (``FreeGait``).
     """
 
     t: float
@@ -85,6 +93,7 @@ class SensedState:
     contact: np.ndarray
     roll: float = 0.0
     pitch: float = 0.0
+    pose_doubt: bool = False
 
 
 @dataclass(frozen=True)

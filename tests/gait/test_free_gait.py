@@ -67,9 +67,11 @@ def test_zero_command_holds_still_and_says_so() -> None:
 
 
 def drive(gait: FreeGait, hole: tuple[float, float, float] | None, duration: float,
-          speed: float = 0.025, dt: float = 0.1, world_feet: list | None = None) -> list:
+          speed: float = 0.025, dt: float = 0.1, world_feet: list | None = None,
+          bump: tuple[float, float, float, float] | None = None) -> list:
     """Open-loop drive with scripted contacts (module docstring); ``world_feet`` collects
-    the feet's world points (6, 3) of every tick."""
+    the feet's world points (6, 3) of every tick; ``bump`` (x, y, radius, height) [m] a flat
+    -topped bump the contacts read (the gait does not know it)."""
     pose = BodyPose(0.0, 0.0, ROBOT.standing_height)
     feet = ROBOT.nominal_feet()
     contact = np.ones(6, bool)
@@ -85,7 +87,11 @@ def drive(gait: FreeGait, hole: tuple[float, float, float] | None, duration: flo
         world = pose.to_world(feet)
         if world_feet is not None:
             world_feet.append(world)
-        contact = world[:, 2] <= 1e-9
+        ground = np.zeros(6)
+        if bump is not None:
+            on = np.hypot(world[:, 0] - bump[0], world[:, 1] - bump[1]) <= bump[2]
+            ground[on] = bump[3]
+        contact = world[:, 2] <= ground + 1e-9
         if hole is not None:
             contact &= np.hypot(world[:, 0] - hole[0], world[:, 1] - hole[1]) > hole[2]
     return outs
@@ -127,20 +133,28 @@ def _swings(world_feet: list, leg: int) -> list[tuple[int, int]]:
                     np.flatnonzero(np.diff(air) == -1) + 1, strict=False))
 
 
+def _first_fr_swing(params: GaitParams) -> tuple[list, int, int, np.ndarray]:
+    """FR's first swing on flat ground, no zones (the second tripod's first transfer: a full
+    stride, 0.38 m): the ``drive`` trace, its lift-off and touchdown ticks and the middle of
+    its way (world). It crosses that middle at H_3/2 (the thesis's phase 2)."""
+    free: list = []
+    drive(FreeGait(ROBOT, params, TerrainMap()), None, 10.0, world_feet=free)
+    up, down = _swings(free, 1)[0]
+    fr = np.array([w[1] for w in free])
+    mid = 0.5 * (fr[up - 1] + fr[down])
+    crossing = up + int(np.argmin(np.hypot(*(fr[up:down, :2] - mid[:2]).T)))
+    assert fr[crossing, 2] == pytest.approx(params.max_descent / 2, abs=0.005)
+    return free, up, down, mid
+
+
 def test_a_foot_swinging_over_a_zone_keeps_its_lift_height_until_it_is_past() -> None:
     """Phase 2 goes down to H_3/2 above the target's ground at once (3.6); over a safety
     disc the foot keeps its lift height H_1 and goes down only in the last ticks (on rough
     ground a foot at H_3/2 struck a bump inside a mine's radius, docs/coverage.md §6)."""
     params = GaitParams()
-    leg = 1  # FR: the second tripod's first transfer is a full stride (0.38 m)
-    free: list = []
-    drive(FreeGait(ROBOT, params, TerrainMap()), None, 10.0, world_feet=free)
-    up, down = _swings(free, leg)[0]
+    leg = 1
+    free, up, down, mid = _first_fr_swing(params)
     fr = np.array([w[leg] for w in free])
-    mid = 0.5 * (fr[up - 1] + fr[down])
-    # Without a zone the foot crosses the middle of its way at H_3/2 (the thesis's phase 2).
-    crossing = up + int(np.argmin(np.hypot(*(fr[up:down, :2] - mid[:2]).T)))
-    assert fr[crossing, 2] == pytest.approx(params.max_descent / 2, abs=0.005)
 
     terrain = TerrainMap()
     terrain.add_forbidden(float(mid[0]), float(mid[1]), 0.02, 0.04)  # its disc over the way only
@@ -374,3 +388,138 @@ def test_a_leg_whose_stride_band_is_forbidden_keeps_its_foothold_while_the_other
     for other in set(laid) - {leg}:
         assert down[other][0] - pose.x > ROBOT.work_volumes[other].x_range[0] + 0.1
     assert not terrain.forbidden(np.array(list(down.values())), 0.0).any()
+
+
+def _walk_with_slide(gait: FreeGait, slide: tuple[float, float], doubt_s: float | None,
+                     zone_at_landing: bool) -> tuple[list, list, np.ndarray | None]:
+    """Walk until the first tripod is in phase 2, then let the body slide by ``slide``
+    (x, y) [m] unseen (the believed pose stays, the true one moves), say the pose is in
+    doubt for ``doubt_s`` [s], then correct the believed pose to the true one (a re-fix;
+    None: neither, the slide is never seen).
+    Contacts come from the true pose over flat ground. With ``zone_at_landing`` a zone is
+    laid where, without a doubt, the first leg still in the air would land (found on a
+    copy of the gait). Returns the outputs, the true world feet of every tick and that
+    landing point."""
+    import copy
+
+    dt = 0.1
+    believed = true = BodyPose(0.0, 0.0, ROBOT.standing_height)
+    feet = ROBOT.nominal_feet()
+    contact = np.ones(6, bool)
+    outs: list = []
+    world: list = []
+    landing = None
+    slid_at = doubt_end = None
+    for n in range(400):
+        t = n * dt
+        if slid_at is None and gait._tr is not None and gait._tr.stage == "move":
+            slid_at, doubt_end = t, None if doubt_s is None else t + doubt_s
+            true = BodyPose(true.x + slide[0], true.y + slide[1], true.z)
+            if zone_at_landing:
+                ghost = copy.deepcopy(gait)
+                leg = next(lg for k, lg in enumerate(ghost._tr.legs)
+                           if not ghost._tr.landed[k])
+                g_feet, g_contact, g_b, g_t = feet.copy(), contact.copy(), believed, true
+                for m in range(100):
+                    o = ghost.step(GaitCommand(speed=0.025),
+                                   sensed(t + m * dt, g_feet, g_b, g_contact), dt)
+                    g_b, g_t = carried(g_b, o.body_velocity, dt), carried(g_t, o.body_velocity, dt)
+                    g_feet = o.feet_body
+                    w = g_t.to_world(g_feet)
+                    g_contact = w[:, 2] <= 1e-9
+                    if any(f.leg == leg for f in o.touchdowns):
+                        landing = w[leg]
+                        break
+                assert landing is not None
+                gait.terrain.add_forbidden(float(landing[0]), float(landing[1]), 0.04, 0.06)
+        doubt = doubt_end is not None and t < doubt_end
+        if doubt_end is not None and t >= doubt_end:
+            believed = true  # the re-fix
+        s = SensedState(t=t, pose=believed, feet_body=feet, contact=contact, pose_doubt=doubt)
+        out = gait.step(GaitCommand(speed=0.025), s, dt)
+        outs.append((t, doubt, out))
+        v = out.body_velocity
+        believed = carried(believed, v, dt)
+        true = carried(true, v, dt)
+        feet = out.feet_body
+        w = true.to_world(feet)
+        world.append(w)
+        contact = w[:, 2] <= 1e-9
+        if slid_at is not None and t > slid_at + (doubt_s or 0.0) + 10.0:
+            break
+    return outs, world, landing
+
+
+def test_a_tripod_in_the_air_holds_its_feet_up_while_the_pose_is_in_doubt() -> None:
+    """The body slid 0.12 m unseen with a tripod in phase 2 (MuJoCo's rough ground, the L
+    field, seed 0: a foot then came down 3.5 cm from an alarmed mine's centre, its target
+    riding in the body frame). While the robot is stopped for its localization the feet in
+    the air do not touch down, and rise back to their lift height; once the pose is
+    corrected they land on footholds searched at the corrected pose, off the zone."""
+    params = GaitParams()
+    slide = (-0.12, 0.0)
+    # Without the doubt the leg lands on the zone laid where it would land (the gap).
+    outs, world, landing = _walk_with_slide(FreeGait(ROBOT, params, TerrainMap()), slide,
+                                            None, zone_at_landing=True)
+    assert landing is not None
+    near = [np.hypot(w[:, 0] - landing[0], w[:, 1] - landing[1]) for w in world]
+    assert min(float(d.min()) for d in near) < 1e-6
+
+    terrain = TerrainMap()
+    outs, world, landing = _walk_with_slide(FreeGait(ROBOT, params, terrain), slide, 3.0,
+                                            zone_at_landing=True)
+    assert landing is not None
+    doubt_ticks = [k for k, (_, d, _) in enumerate(outs) if d]
+    assert len(doubt_ticks) == 30
+    held = [outs[k][2] for k in doubt_ticks]
+    assert all(o.stop_reason == StopReason.POSE_DOUBT and not o.touchdowns for o in held)
+    assert all(o.body_velocity == (0.0,) * 6 for o in held)
+    air = ~held[0].support
+    assert air.any()
+    z = np.array([o.feet_body[air, 2] for o in held])
+    assert (np.diff(z, axis=0) >= -1e-12).all()  # never lower, in the air
+    z_lift = ROBOT.nominal_feet()[0, 2] + params.lift_height
+    assert z[-1] == pytest.approx(np.full(air.sum(), z_lift), abs=0.01)
+    events = [e for _, _, o in outs for e in o.events]
+    assert any(e.startswith("pose in doubt: tripod") for e in events)
+    assert any(e.startswith("pose trusted again: tripod") for e in events)
+    # After the re-fix the tripod lands, every foot off the zone's safety disc.
+    after = [o for _, d, o in outs[doubt_ticks[-1] + 1:]]
+    down = {f.leg for o in after for f in o.touchdowns}
+    assert set(np.flatnonzero(air)) <= down
+    for w in world:
+        on = w[:, 2] <= 1e-9
+        d = np.hypot(w[on, 0] - landing[0], w[on, 1] - landing[1])
+        assert (d > 0.06).all()
+
+
+def test_a_foot_that_strikes_a_bump_in_phase_2_lifts_clear_instead_of_pushing_on() -> None:
+    """Phase 2 moves a foot at H_3/2 above the ground the map estimates (3.6); a bump on the
+    way closes its contact. Pushed on, a position-controlled foot held by the ground drives
+    the body (MuJoCo's rough ground, the L field, seed 0: RR dragged the body and its support
+    feet 0.19 m). It goes with the ground and rises until clear, keeps that height, and lands
+    on its foothold."""
+    params = GaitParams()
+    leg = 1
+    free, up, down, mid = _first_fr_swing(params)
+    assert 0.05 > params.max_descent / 2  # the bump below is higher than its phase-2 height
+
+    world: list = []
+    outs = drive(FreeGait(ROBOT, params, TerrainMap()), None, 12.0, world_feet=world,
+                 bump=(float(mid[0]), float(mid[1]), 0.03, 0.05))
+    fr = np.array([w[leg] for w in world])
+    over = np.hypot(fr[:, 0] - mid[0], fr[:, 1] - mid[1]) <= 0.03
+    hit = int(np.flatnonzero(over & (fr[:, 2] <= 0.05 + 1e-9))[0])
+    # From the tick it read the bump, it stays with the ground while it rises clear ...
+    assert fr[hit + 1, :2] == pytest.approx(fr[hit, :2], abs=1e-9)
+    assert fr[hit + 1, 2] > fr[hit, 2]
+    # ... never goes deeper into it than the one tick it took to read the contact ...
+    assert fr[over, 2].min() >= 0.05 - params.move_speed * 0.1
+    assert not (over[hit + 2:] & (fr[hit + 2:, 2] < 0.05)).any()
+    events = [e for o in outs for e in o.events]
+    assert any(e.startswith("FR struck the ground") and e.endswith("lifted clear")
+               for e in events)
+    # ... and lands where it would have without the bump.
+    up2, down2 = _swings(world, leg)[0]
+    assert fr[down2, :2] == pytest.approx(np.array([w[leg] for w in free])[down, :2],
+                                          abs=1e-6)

@@ -45,18 +45,25 @@ def _speed(tr: dict[str, np.ndarray]) -> np.ndarray:
     return np.append(v, v[-1])
 
 
-def _check_misfix_run(s: dict, tr: dict[str, np.ndarray], t0: float, t1: float) -> None:
-    """The issue's mis-fix criteria on one run (mis-fix flagged RTK fixed from t0 to t1)."""
+def _check_misfix_run(s: dict, tr: dict[str, np.ndarray], t0: float, t1: float,
+                      out: Path) -> None:
+    """The issue's mis-fix criteria on one run (mis-fix flagged RTK fixed from t0 to t1;
+    ``out`` the run's directory)."""
     t, v = tr["t"], _speed(tr)
     li = s["localization_integrity"]
     # Stopped within 2 s of the first bad fix (it reaches the robot at t0 + the 0.05 s latency
     # rounded to the next tick), and stays stopped while the wrong fixes last.
-    # "Stopped": the body no longer walks — under 1 cm in all while held; the tripod it was
-    # lifting when the stop came still lands, and the body settles on it (one tick of a few
-    # mm, measured 4.4 mm in one tick 2.3 s after the stop).
+    # "Stopped": the body no longer walks — under 1 cm in all while held — and no foot
+    # touches down: a tripod in the air when the stop came holds its feet up (its footholds
+    # were chosen at a pose now in doubt), and lands once the fix is consistent again.
     held = (t >= t0 + 0.1 + 2.0) & (t < t1)
     assert np.all(v[held] < 0.05), float(v[held].max())
     assert float(np.sum(v[held] * 0.1)) < 0.01
+    stop = max(float(r["t"]) for r in csv.DictReader((out / "events.csv").open())
+               if r["event"].startswith("stopped (localization_integrity)")
+               and float(r["t"]) <= t0 + 2.1)  # (after an outage: stopped before t0)
+    td = np.array([float(r["t"]) for r in csv.DictReader((out / "footholds.csv").open())])
+    assert not np.any((td > stop) & (td < t1)), td[(td > stop) & (td < t1)]
     assert li["alarms"] and t0 <= li["alarms"][0]["t0"] <= t0 + 1.0
     assert "disagrees with dead reckoning" in li["alarms"][0]["reason"]
     assert li["refixes"] == 0  # nothing re-initialised onto the wrong fix
@@ -74,7 +81,7 @@ def test_misfix_after_a_60s_outage_stops_then_resumes(tmp_path: Path) -> None:
     60 s (the Trimble 5700 guide: wrong initialisations of 1–3 m, 1–4 min to detect)."""
     d = _scenario("integrity_misfix.json")
     s, tr = _run(d, tmp_path)
-    _check_misfix_run(s, tr, 90.0, 150.0)
+    _check_misfix_run(s, tr, 90.0, 150.0, tmp_path)
 
 
 def test_misfix_while_walking_on_rtk_stops_within_two_seconds(tmp_path: Path) -> None:
@@ -86,7 +93,7 @@ def test_misfix_while_walking_on_rtk_stops_within_two_seconds(tmp_path: Path) ->
     s, tr = _run(d, tmp_path)
     t, v = tr["t"], _speed(tr)
     assert np.mean(v[(t > 30) & (t < 40)] > 0.02) > 0.8  # it was walking
-    _check_misfix_run(s, tr, 40.0, 70.0)
+    _check_misfix_run(s, tr, 40.0, 70.0, tmp_path)
 
 
 def _consistency(seed: int, out: Path) -> dict:
