@@ -300,24 +300,31 @@ class TrackedMission(Mission):
             return None
         ahead = max(0, tries - self.MAX_TRIES_HERE - self.MAX_REPLANS_HERE + 1)
         backed_out = tries > self.MAX_TRIES_HERE
+        # Every other back-out from here walks off with the heading the body has: the turn
+        # back to the walked-in heading (``_replan``) needs a tripod to lift, and a foot whose
+        # whole work volume lies in a safety disc pins its tripod down — the turn then never
+        # starts and each back-out stopped where it began (MuJoCo's rough ground, the 6 m ×
+        # 5 m field, seed 0: seven ways on at one spot, then a wait for the operator).
+        # Walking back turned moves the pinned foot's volume off the disc.
+        unspin = tries % 2 == 0
         if not backed_out and not self._spin_free(zones)(x, y):
             # A plan from here starts hemmed in: no spin clears the zones and the ground
             # beside is not swept, so its first leg is walked sideways onto ground the sweep
             # gate holds, or spun into a zone (the 6 m × 5 m survey, seed 0: eight stops at
             # one spot). Back along its own track to where it can turn, plan from there.
-            text = self._retreat(x, y, zones, swept, heading, spin_clear=True)
+            text = self._retreat(x, y, zones, swept, heading, spin_clear=True, unspin=unspin)
             if text is not None:
                 return text
         if backed_out:
             # A plan from here has not freed it (the gait cannot take the plan's first step
             # from this stance: seed 0 of the 10 m survey stood 60 s at one spot through
             # five re-plans): back out over its own track first, then re-plan from there.
-            text = self._retreat(x, y, zones, swept, heading, give_up=ahead)
+            text = self._retreat(x, y, zones, swept, heading, give_up=ahead, unspin=unspin)
             if text is not None:
                 return text
         text = self._replan(x, y, zones, swept, give_up=ahead, heading=heading)
         if text is None and not (backed_out and ahead == 0):  # (that one failed just now)
-            text = self._retreat(x, y, zones, swept, heading)
+            text = self._retreat(x, y, zones, swept, heading, unspin=unspin)
         return text
 
     def replan(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], swept: SweptFn,
@@ -361,13 +368,16 @@ class TrackedMission(Mission):
         return []
 
     def _retreat(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], swept: SweptFn,
-                 heading: float, give_up: int = 0, spin_clear: bool = False) -> str | None:
+                 heading: float, give_up: int = 0, spin_clear: bool = False,
+                 unspin: bool = True) -> str | None:
         """Walk back along the walked path (``RETREAT_M``) and re-plan the rest from there:
         a robot between zones that the planner's body clearance closes off (the gait
         walked in, the planner sees no way out) backs out over its own swept track, legs
         walked backwards without turning (``SegmentKind.DETOUR``); with ``spin_clear`` only
         as far back as where a spin clears every zone (``_spin_free``). The zones around
-        where it was stuck stay no-go for the plans from there (``_blocked_by``)."""
+        where it was stuck stay no-go for the plans from there (``_blocked_by``). With
+        ``unspin`` the body first turns back to the heading it walked in with, else it
+        keeps the heading it has."""
         self._blocked_by |= {z.id for z in zones if math.hypot(z.x - x, z.y - y) < self.NEAR_M}
         spin_free = self._spin_free(zones)
         for dist in self.RETREAT_M:
@@ -378,9 +388,10 @@ class TrackedMission(Mission):
             if spin_clear and not spin_free(bx, by):
                 continue
             text = self._replan(bx, by, zones, swept, give_up=give_up, heading=heading,
-                                via=[(x, y), *back])
+                                via=[(x, y), *back], unspin=unspin)
             if text is not None:
-                return f"backed out {dist:.1f} m along its track, then {text}"
+                turn = "" if unspin else ", holding its heading"
+                return f"backed out {dist:.1f} m along its track{turn}, then {text}"
         return None
 
     def held(self) -> None:
@@ -445,11 +456,12 @@ class TrackedMission(Mission):
 
     def _replan(self, x: float, y: float, zones: Sequence[m.ForbiddenZone],
                 swept: SweptFn, give_up: int = 0, heading: float = 0.0,
-                via: Sequence[tuple[float, float]] = ()) -> str | None:
+                via: Sequence[tuple[float, float]] = (), unspin: bool = True) -> str | None:
         """Re-plan the rest of the field from (x, y) [m] around the zones near it; with
         ``give_up`` k ≥ 1 also around the disc of radius k · ``BLOCKED_RADIUS_M`` centred
         ``BLOCKED_AHEAD_M`` ahead along ``heading`` [rad] (``recover``); ``via`` the
-        robot's way there first (points from where it stands, walked backwards)."""
+        robot's way there first (points from where it stands, walked backwards; with
+        ``unspin`` turned back to the walked-in heading first)."""
         assert self.path is not None and self.area is not None
         near = [z for z in zones if math.hypot(z.x - x, z.y - y) < self.NEAR_M]
         # Zones that stopped it before stay no-go: a row of alarms across the field, planned
@@ -504,10 +516,11 @@ class TrackedMission(Mission):
             return "nothing left to reach: the rest of the field is left as remnants"
         # Backing out along its trail, the body holds the heading it walked in with (turned
         # back to first: stuck part-way through a spin, its feet retrace the footholds they
-        # had). A plain re-plan's first leg keeps the heading the body has: turned back
+        # had; every other back-out from one spot does not, ``recover``). A plain
+        # re-plan's first leg keeps the heading the body has: turned back
         # first, a robot held at the stability floor part-way through its first spin stopped
         # again and again (the 6 m × 5 m survey, seed 1).
-        self._retrack(path, 0, hold_heading=self._walked_heading if via else None)
+        self._retrack(path, 0, hold_heading=self._walked_heading if via and unspin else None)
         return (f"re-planned the rest of the field around zone(s) "
                 f"{', '.join(z.id for z in no_go) or '-'}{given_up}: {len(path)} segments, "
                 f"{path.length:.1f} m")

@@ -320,6 +320,17 @@ def test_a_robot_stuck_mid_spin_beside_a_zone_turns_back_then_backs_out_along_it
     # A plain re-plan (not along its trail) keeps the heading the body has.
     mis._replan(x, y, [zone], swept)
     assert mis.tracker.hold_heading is None
+    # Stuck again at the same spot (the turn back never started: MuJoCo's rough ground, the
+    # 6 m × 5 m field, seed 0 — a foot pinned by a zone over its whole work volume), the
+    # next back-out walks off with the heading the body has; the one after turns again.
+    texts = [mis.recover(x, y, [zone], ROBOT, swept) for _ in range(2)]
+    assert texts[0] is not None and texts[0].startswith("backed out") and (
+        "along its track, holding its heading, then" in texts[0]), texts[0]
+    assert texts[1] is not None and "holding its heading" not in texts[1], texts[1]
+    mis.recover(x, y, [zone], ROBOT, swept)
+    assert mis.tracker.hold_heading is None
+    out = mis.tracker.step(x, y, turned, 0.1)
+    assert out.command.mode.value == "crab" and out.command.speed > 0
 
 
 def test_a_robot_hemmed_in_where_it_cannot_turn_backs_out_to_where_it_can_first():
