@@ -122,8 +122,8 @@ def sensed_state(robot: SILO6, frame: SensorFrame, estimate: PoseEstimate,
     """What the gait is told: the estimated pose (x, y, yaw from localization; roll and pitch
     from the inclinometer; height from the terrain map under the supporting feet), the
     measured feet (FK of the encoders) and the contact switches. ``trust_truth``: the
-    simulator's true pose instead (``localization: truth``). ``pose_doubt``: the robot is
-    stopped for its localization (``SensedState.pose_doubt``)."""
+    simulator's true pose instead (``localization: truth``). ``pose_doubt``: the pose is not
+    to be trusted for a touchdown (``SensedState.pose_doubt``)."""
     feet_body = robot.forward_kinematics(frame.joint_angles)
     if trust_truth and frame.truth is not None:
         pose = frame.truth
@@ -314,12 +314,11 @@ class RobotLoop:
                 if det.event:
                     level = "warning" if det.event.startswith("stopped") else "info"
                     self.event(level, "sweep_lead", det.event)
-            # Stopped for its localization, the robot does not set a foot down where its
-            # pose says (a tripod in the air waits); an operator driving by hand has taken
-            # that over.
-            st = self.safety.status
-            doubt = st.state is SafetyState.STOPPED and st.reason in (Reason.INTEGRITY,
-                                                                     Reason.LOCALIZATION)
+            # With its localization over budget or its integrity bad, the robot sets no foot
+            # down where its pose says (a tripod in the air waits), in any state — stopped,
+            # paused, stuck; an operator driving by hand has taken that over.
+            doubt = (self.safety.pose_in_doubt
+                     and self.safety.status.state is not SafetyState.TELEOP)
             sensed = sensed_state(self.robot, frame, est, self.terrain.height,
                                   self.localizer is None, pose_doubt=doubt)
             gait = self.gait.step(command, sensed, dt)

@@ -189,6 +189,9 @@ class SafetyMachine:
         self._still: tuple[float, float, float, float] | None = None
         """(since [s], x [m], y [m], yaw [rad]): where the progress watchdog's window began."""
         self._changes: list[SafetyStatus] = []
+        self.pose_in_doubt = False
+        """The last tick's localization was over its budget or its integrity was bad
+        (``tick``), whatever the state: the gait sets no foot down at such a pose."""
 
     # -- helpers ----------------------------------------------------------------------------
 
@@ -361,6 +364,7 @@ class SafetyMachine:
         pl_over = (protection_level_m is not None and math.isfinite(protection_level_m)
                    and protection_level_m > self.params.alert_limit_m)
         integrity_bad = pl_over or integrity_alarm is not None
+        self.pose_in_doubt = loc_exceeded or integrity_bad
         if st is SafetyState.STOPPED and self.mission_loaded and self.status.reason in (
                 Reason.LOCALIZATION, Reason.INTEGRITY):
             if integrity_bad:

@@ -98,7 +98,10 @@ class _Transfer:
     stumbled: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     """Legs in phase 2 whose contact sensor reads the ground short of their target: a bump
     on the way (``FreeGait._advance_transfer``); they rise with the ground under them
-    instead of pushing on, and keep their height until the last ticks (``over_zone``)."""
+    instead of pushing on."""
+    struck: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    """Legs that have stumbled in this transfer: the ground on their way is higher than the
+    map says, so they keep their height until the last ticks of phase 2 (as ``over_zone``)."""
     over_zone: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     """Legs whose way to their target passes over a safety disc (``FreeGait._mark_over_zone``):
     they keep their lift height until the last ticks of phase 2."""
@@ -121,6 +124,8 @@ class _Transfer:
     """No valid foothold for ``GaitParams.search_patience_s``: the tripod goes back down on
     the footholds it lifted off from, with the body held, so that the robot stands on six
     feet and can be commanded elsewhere."""
+    zones_version: int = -1
+    """``TerrainMap.version`` the targets were last checked against (``_recheck_targets``)."""
     doubt: bool = False
     """The pose is in doubt (``SensedState.pose_doubt``): the legs still in the air hold
     their lift height; they search again once it is trusted (``FreeGait._hold_in_air``)."""
@@ -228,10 +233,14 @@ class FreeGait:
         elif tr is not None:
             if tr.doubt:
                 tr.doubt = False
-                events.append(f"pose trusted again: tripod {tr.tripod + 1} searches its "
-                              "footholds at the pose now estimated")
+                if tr.stage in ("move", "descend"):
+                    self._recheck_targets(tr, sensed, events, "pose trusted again: a foothold "
+                                          f"of tripod {tr.tripod + 1} is not valid at the "
+                                          "pose now estimated")
             stop = self._advance_transfer(tr, contact, sensed, v_cmd, w_cmd, spin,
                                           events, touchdowns)
+            if stop == StopReason.NONE and tr.stumbled.any():
+                stop = StopReason.STUMBLE  # the body waits while a foot lifts clear
             just_landed = bool(tr.landed.all())
             if just_landed:
                 self._failed_tripod = tr.tripod if tr.returning else None
@@ -290,7 +299,8 @@ class FreeGait:
             back = self._retract_twist(tr, sensed.pose, _RETRACT_SPEED_MPS, dt)
             if self._gate(back, support, dt) == StopReason.NONE:
                 twist = back
-        if tr is not None and tr.stage == "move" and not np.any(twist[[0, 1, 5]]):
+        if (tr is not None and tr.stage == "move" and not np.any(twist[[0, 1, 5]])
+                and stop != StopReason.STUMBLE):  # (a tick or two: the body walks on)
             self._settle_targets(tr, sensed, events)
         self._vertical_and_level(twist, support, sensed, dt)
 
@@ -547,6 +557,7 @@ class FreeGait:
             tr.target[k] = (choice.landing[k][0], choice.landing[k][1], f[2])
             tr.reached[k] = False
         tr.choice = choice
+        tr.stumbled[:] = False
         self._mark_over_zone(tr, pose)
         return True
 
@@ -592,25 +603,46 @@ class FreeGait:
         search never looked (MuJoCo's rough ground, the L field, seed 0: the support tripod
         slid 0.19 m and turned 12°, the robot stopped for its integrity 0.6 s in, and the
         tripod finished its transfer — a foot 3.5 cm from an alarmed mine's centre). The
-        legs still in the air go back to phase 1 and hold their lift height, the body held;
-        when the pose is trusted again they search at the pose then estimated (3.9). The
-        feet already down keep their footholds."""
-        assert self._feet is not None
+        legs still in the air stand still where they are, the body held; when the pose is
+        trusted again their targets are checked at the pose then estimated, and searched
+        again if one is no longer valid (``_recheck_targets``), else the transfer goes on
+        where it stopped — a doubt that flickers for a tick at a time does not undo it.
+        The feet already down keep their footholds."""
         if not tr.doubt:
             tr.doubt = True
-            for k, leg in enumerate(tr.legs):
-                if tr.landed[k]:
-                    continue
-                self._phase[leg] = LegPhase.LIFT
-                tr.lift_z[k] = min(max(tr.lift_z[k], self._feet[leg, 2]),
-                                   self._z_hi[leg] - _Z_MARGIN)
-            tr.stage = "lift"
-            tr.reached[:] = False
-            tr.returning = tr.retracting = tr.static = False
-            tr.search_failed_t = None
             events.append(f"pose in doubt: tripod {tr.tripod + 1} holds its feet in the air "
                           "until the pose is trusted again")
         return StopReason.POSE_DOUBT
+
+    def _relift(self, tr: _Transfer, lift_z: np.ndarray) -> None:
+        """The legs of ``tr`` still in the air go back to phase 1, rising world-vertically to
+        ``lift_z`` (3,) [m, body frame; capped inside their work volumes], and search their
+        footholds again when there (``_advance_transfer``)."""
+        for k, leg in enumerate(tr.legs):
+            if tr.landed[k]:
+                continue
+            self._phase[leg] = LegPhase.LIFT
+            tr.lift_z[k] = min(float(lift_z[k]), self._z_hi[leg] - _Z_MARGIN)
+        tr.stage = "lift"
+        tr.reached[:] = False
+        tr.stumbled[:] = False
+
+    def _recheck_targets(self, tr: _Transfer, sensed: SensedState, events: list[str],
+                         why: str) -> None:
+        """``tr``'s targets checked again at ``sensed.pose`` against the terrain map: after
+        a zone was laid or withdrawn (an alarm located while the tripod is in the air lays
+        its zone at once), or a doubt about the pose ended. A target no longer valid is given
+        up — the legs in the air rise back to their lift height and search again, and
+        ``why`` is said. The landing itself checks nothing; without this a foot came down on
+        a zone laid over its foothold in phase 2."""
+        assert self._feet is not None
+        tr.zones_version = self.terrain.version
+        idx = [k for k in range(3) if not tr.landed[k]]
+        if not idx or not self._forbidden_fn(sensed.pose)(tr.target[idx, :2]).any():
+            return
+        self._relift(tr, np.maximum(tr.lift_z, self._feet[list(tr.legs), 2]))
+        tr.returning = tr.retracting = False
+        events.append(f"{why}: its feet rise and search again")
 
     def _settle_targets(self, tr: _Transfer, sensed: SensedState, events: list[str]) -> None:
         """The body is held still in phase 2: landing points planned ahead of a work volume
@@ -676,6 +708,10 @@ class FreeGait:
                         self._phase[leg] = LegPhase.DESCEND
                         tr.descent_start[k] = self._feet[leg, 2]
                         tr.descended[k] = 0.0
+        if tr.stage in ("move", "descend") and tr.zones_version != self.terrain.version:
+            self._recheck_targets(tr, sensed, events,
+                                  f"a zone now covers a foothold of tripod {tr.tripod + 1}")
+        blocked = []
         if tr.stage in ("move", "descend"):
             for k, leg in enumerate(legs):
                 if tr.landed[k]:
@@ -692,7 +728,9 @@ class FreeGait:
                         d = np.hypot(*(tr.target[k, :2] - self._feet[leg, :2]))
                         events.append(f"{LEG_NAMES[leg]} struck the ground {d:.2f} m short "
                                       "of its foothold: lifted clear")
-                    tr.stumbled[k] = tr.over_zone[k] = True
+                    elif self._feet[leg, 2] >= self._z_hi[leg] - _Z_MARGIN - 1e-9:
+                        blocked.append(k)  # as high as it goes, still on something
+                    tr.stumbled[k] = tr.struck[k] = True
                     continue
                 tr.stumbled[k] = False
                 if contact[leg] and (tr.stage == "descend" or tr.reached[k] or near):
@@ -710,8 +748,8 @@ class FreeGait:
                         self._feet[leg, 2] = max(self._feet[leg, 2], meas[2] - _PRESS)
                     wp = sensed.pose.to_world(self._feet[leg])
                     touchdowns.append(Foothold(sensed.t, leg, tuple(float(x) for x in wp)))
+        fail = []
         if tr.stage == "descend":
-            fail = []
             for k, leg in enumerate(legs):
                 if tr.landed[k]:
                     continue
@@ -719,23 +757,24 @@ class FreeGait:
                 if (tr.descended[k] >= p.max_descent - 1e-9
                         or z <= self._z_lo[leg] + 1e-9):
                     fail.append(k)
-            if fail:
-                for k in fail:
-                    leg = legs[k]
-                    wxy = sensed.pose.to_world(self._feet[leg])
-                    self.terrain.add_forbidden(float(wxy[0]), float(wxy[1]),
-                                               p.failed_zone_radius, p.failed_zone_safety,
-                                               source="touchdown_failed")
-                    events.append(f"touchdown failed: {LEG_NAMES[leg]} found no ground; "
-                                  f"forbidden zone declared at ({wxy[0]:.3f}, {wxy[1]:.3f})")
-                # Every leg not yet down re-plans; the ones down keep their footholds.
-                for k, leg in enumerate(legs):
-                    if not tr.landed[k]:
-                        self._phase[leg] = LegPhase.LIFT
-                        tr.lift_z[k] = min(tr.descent_start[k], self._z_hi[leg] - _Z_MARGIN)
-                tr.stage = "lift"
-                tr.failed = True
-                stop = StopReason.TOUCHDOWN_FAILED
+        if fail or blocked:
+            # A foot that found no ground, or one lifted as high as it goes with its contact
+            # still closed (an obstacle it cannot clear, or a switch stuck closed): a zone
+            # where it is, and every leg not yet down re-plans (3.9.3); the ones down keep
+            # their footholds.
+            for k in fail + blocked:
+                leg = legs[k]
+                wxy = sensed.pose.to_world(self._feet[leg])
+                self.terrain.add_forbidden(float(wxy[0]), float(wxy[1]),
+                                           p.failed_zone_radius, p.failed_zone_safety,
+                                           source="touchdown_failed")
+                what = "found no ground" if k in fail else "met ground it cannot clear"
+                events.append(f"touchdown failed: {LEG_NAMES[leg]} {what}; "
+                              f"forbidden zone declared at ({wxy[0]:.3f}, {wxy[1]:.3f})")
+            self._relift(tr, np.where(tr.stage == "descend", tr.descent_start, tr.lift_z))
+            tr.zones_version = self.terrain.version
+            tr.failed = True
+            stop = StopReason.TOUCHDOWN_FAILED
         if tr.failed and not tr.landed.all():
             stop = StopReason.TOUCHDOWN_FAILED if stop == StopReason.NONE else stop
         if tr.returning and stop == StopReason.NONE:
@@ -797,6 +836,7 @@ class FreeGait:
         for j, k in enumerate(idx):
             tr.target[k] = (body[j, 0], body[j, 1], z[j])
             tr.reached[k] = False
+        tr.stumbled[:] = False
         self._mark_over_zone(tr, sensed.pose)
         tr.stage, tr.returning = "move", True
         events.append(f"no valid foothold for {self.params.search_patience_s:.0f} s: tripod "
@@ -900,6 +940,9 @@ class FreeGait:
                 if tr.landed[k]:
                     continue
                 ph = self._phase[leg]
+                if tr.doubt:
+                    new[leg] = feet[leg]  # held where it is (``_hold_in_air``)
+                    continue
                 if ph == LegPhase.LIFT:
                     # Phase 1: world-vertical lift at V_1; stops horizontally at the walls.
                     q = feet[leg] + ground[leg]
@@ -938,7 +981,7 @@ class FreeGait:
                     # Over a zone (``_mark_over_zone``) down to the target's height only in
                     # the last ticks of the horizontal move, one early: the target rides
                     # with the height control, and both must end on the tick they did.
-                    if (d[2] >= 0.0 or not tr.over_zone[k]
+                    if (d[2] >= 0.0 or not (tr.over_zone[k] or tr.struck[k])
                             or math.ceil(-float(d[2]) / dz - 1e-9) + 1
                             >= math.ceil(dh / (p.move_speed * dt) - 1e-9)):
                         q[2] += min(max(float(d[2]), -dz), dz)

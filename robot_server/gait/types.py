@@ -50,6 +50,8 @@ class StopReason(StrEnum):
     TOUCHDOWN_FAILED = "touchdown_failed"
     NO_FOOTHOLD = "no_valid_foothold"
     COMMANDED = "commanded_zero_speed"
+    STUMBLE = "foot_struck_ground"
+    """A foot in phase 2 struck the ground short of its target and lifts clear."""
     POSE_DOUBT = "pose_in_doubt"
     """A tripod in the air holds its feet there: the pose is in doubt
     (``SensedState.pose_doubt``)."""

@@ -454,8 +454,9 @@ def test_a_tripod_in_the_air_holds_its_feet_up_while_the_pose_is_in_doubt() -> N
     """The body slid 0.12 m unseen with a tripod in phase 2 (MuJoCo's rough ground, the L
     field, seed 0: a foot then came down 3.5 cm from an alarmed mine's centre, its target
     riding in the body frame). While the robot is stopped for its localization the feet in
-    the air do not touch down, and rise back to their lift height; once the pose is
-    corrected they land on footholds searched at the corrected pose, off the zone."""
+    the air stand still and do not touch down; once the pose is corrected their targets are
+    checked at the corrected pose and, one now on the zone, searched again: they land off
+    it."""
     params = GaitParams()
     slide = (-0.12, 0.0)
     # Without the doubt the leg lands on the zone laid where it would land (the gap).
@@ -476,13 +477,13 @@ def test_a_tripod_in_the_air_holds_its_feet_up_while_the_pose_is_in_doubt() -> N
     assert all(o.body_velocity == (0.0,) * 6 for o in held)
     air = ~held[0].support
     assert air.any()
-    z = np.array([o.feet_body[air, 2] for o in held])
-    assert (np.diff(z, axis=0) >= -1e-12).all()  # never lower, in the air
-    z_lift = ROBOT.nominal_feet()[0, 2] + params.lift_height
-    assert z[-1] == pytest.approx(np.full(air.sum(), z_lift), abs=0.01)
+    still = np.array([o.feet_body[air] for o in held])
+    assert np.abs(still - still[0]).max() < 1e-12  # held where they were, in the air
+    assert (held[0].feet_body[air, 2] > ROBOT.nominal_feet()[air, 2] + 0.01).all()
     events = [e for _, _, o in outs for e in o.events]
     assert any(e.startswith("pose in doubt: tripod") for e in events)
-    assert any(e.startswith("pose trusted again: tripod") for e in events)
+    assert any(e.startswith("pose trusted again: a foothold of tripod") and
+               e.endswith("its feet rise and search again") for e in events)
     # After the re-fix the tripod lands, every foot off the zone's safety disc.
     after = [o for _, d, o in outs[doubt_ticks[-1] + 1:]]
     down = {f.leg for o in after for f in o.touchdowns}
@@ -523,3 +524,81 @@ def test_a_foot_that_strikes_a_bump_in_phase_2_lifts_clear_instead_of_pushing_on
     up2, down2 = _swings(world, leg)[0]
     assert fr[down2, :2] == pytest.approx(np.array([w[leg] for w in free])[down, :2],
                                           abs=1e-6)
+
+
+def _walk(gait: FreeGait, ticks: int, hook=None, stuck_contact: int | None = None,
+          doubt=None) -> tuple[list, list]:
+    """Open-loop drive over flat ground (as ``drive``) with ``hook(n, gait, pose)`` called
+    before each tick, the contact switch of leg ``stuck_contact`` stuck closed from the
+    first transfer on, and ``doubt(n)`` the tick's ``pose_doubt``. Returns the outputs and
+    the world feet of every tick."""
+    dt = 0.1
+    pose = BodyPose(0.0, 0.0, ROBOT.standing_height)
+    feet = ROBOT.nominal_feet()
+    contact = np.ones(6, bool)
+    outs, world = [], []
+    for n in range(ticks):
+        if hook is not None:
+            hook(n, gait, pose)
+        s = SensedState(t=n * dt, pose=pose, feet_body=feet, contact=contact,
+                        pose_doubt=bool(doubt(n)) if doubt is not None else False)
+        out = gait.step(GaitCommand(speed=0.025), s, dt)
+        outs.append(out)
+        pose = carried(pose, out.body_velocity, dt)
+        feet = out.feet_body
+        w = pose.to_world(feet)
+        world.append(w)
+        contact = w[:, 2] <= 1e-9
+        if stuck_contact is not None and gait.transfers_started:
+            contact[stuck_contact] = True
+    return outs, world
+
+
+def test_a_zone_laid_over_a_foothold_in_phase_2_sends_the_feet_up_to_search_again() -> None:
+    """An alarm located while a tripod is in the air lays its zone at once; a foot whose
+    target it now covers does not land there (the landing itself checks nothing)."""
+    params = GaitParams()
+    laid: list = []
+
+    def lay(n: int, gait: FreeGait, pose: BodyPose) -> None:
+        tr = gait._tr
+        if not laid and tr is not None and tr.stage == "move":
+            k = next(k for k in range(3) if not tr.landed[k])
+            wx, wy, _ = pose.to_world(tr.target[k])
+            gait.terrain.add_forbidden(float(wx), float(wy), 0.03, 0.05, source="alarm")
+            laid.append((wx, wy))
+
+    outs, world = _walk(FreeGait(ROBOT, params, TerrainMap()), 300, hook=lay)
+    assert laid
+    wx, wy = laid[0]
+    for w in world:
+        on = w[:, 2] <= 1e-9
+        assert (np.hypot(w[on, 0] - wx, w[on, 1] - wy) > 0.05 + params.placement_margin
+                - 1e-9).all()
+    events = [e for o in outs for e in o.events]
+    assert any(e.startswith("a zone now covers a foothold of tripod") for e in events)
+    assert len({f.leg for o in outs for f in o.touchdowns}) == 6  # and it walks on
+
+
+def test_a_contact_switch_stuck_closed_in_the_air_ends_in_a_failed_touchdown() -> None:
+    """A foot lifted as high as it goes with its contact still closed (a switch stuck
+    closed, ground it cannot clear) does not stand in the air for good: a touchdown
+    failure (3.9.3), a zone where it is, and the search goes on."""
+    params = GaitParams()
+    outs, _ = _walk(FreeGait(ROBOT, params, TerrainMap()), 200, stuck_contact=1)
+    events = [e for o in outs for e in o.events]
+    assert any(e.startswith("touchdown failed: FR met ground it cannot clear") for e in events)
+    assert any(o.stop_reason == StopReason.STUMBLE for o in outs)
+
+
+def test_a_doubt_that_flickers_does_not_hold_a_tripod_in_the_air_for_good() -> None:
+    """A protection level hovering at its alert limit flips the stop on and off, a tick at
+    a time: the feet in the air stand still for the tick and go on where they stopped (a
+    first version lifted them back up at each doubt: one doubt tick a second held the
+    tripod in the air for good)."""
+    params = GaitParams()
+    outs, _ = _walk(FreeGait(ROBOT, params, TerrainMap()), 400,
+                    doubt=lambda n: n >= 60 and n % 10 == 0)
+    assert any(o.stop_reason == StopReason.POSE_DOUBT for o in outs)
+    later = {f.leg for o in outs[200:] for f in o.touchdowns}
+    assert later == set(range(6))
