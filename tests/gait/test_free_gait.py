@@ -602,3 +602,23 @@ def test_a_doubt_that_flickers_does_not_hold_a_tripod_in_the_air_for_good() -> N
     assert any(o.stop_reason == StopReason.POSE_DOUBT for o in outs)
     later = {f.leg for o in outs[200:] for f in o.touchdowns}
     assert later == set(range(6))
+
+
+def test_a_foot_that_meets_higher_ground_at_its_foothold_lands_there() -> None:
+    """Ground higher than the map's at the foothold itself closes the contact in phase 2
+    within ``_STUMBLE_LAND_M`` of the target: the foot has landed (on ground the search
+    allows), it is not lifted off it again."""
+    params = GaitParams()
+    free, up, down, mid = _first_fr_swing(params)
+    target = free[down][1]
+    world: list = []
+    outs = drive(FreeGait(ROBOT, params, TerrainMap()), None, 12.0, world_feet=world,
+                 bump=(float(target[0]), float(target[1]), 0.03, 0.06))
+    td = [f for o in outs for f in o.touchdowns if f.leg == 1]
+    assert td
+    first = np.array(td[0].position)
+    assert np.hypot(*(first[:2] - target[:2])) <= 0.02 + 1e-9
+    fr = np.array([w[1] for w in world])
+    k = int(round(td[0].t / 0.1))
+    assert fr[k, 2] >= 0.06 - params.move_speed * 0.1  # on the bump, not pushed into it
+    assert not any("touchdown failed" in e for o in outs for e in o.events)
