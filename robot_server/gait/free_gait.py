@@ -127,8 +127,8 @@ class _Transfer:
     zones_version: int = -1
     """``TerrainMap.version`` the targets were last checked against (``_recheck_targets``)."""
     doubt: bool = False
-    """The pose is in doubt (``SensedState.pose_doubt``): the legs still in the air hold
-    their lift height; they search again once it is trusted (``FreeGait._hold_in_air``)."""
+    """The pose is in doubt (``SensedState.pose_doubt``): the legs still in the air stand
+    still; once it is trusted their targets are checked again (``FreeGait._hold_in_air``)."""
 
 
 class FreeGait:
@@ -716,9 +716,9 @@ class FreeGait:
             for k, leg in enumerate(legs):
                 if tr.landed[k]:
                     continue
-                near = contact[leg] and tr.stage == "move" and not tr.reached[k] and (
-                    self._lands_short(tr, k, sensed.pose))
-                if contact[leg] and tr.stage == "move" and not tr.reached[k] and not near:
+                early = contact[leg] and tr.stage == "move" and not tr.reached[k]
+                near = early and self._lands_short(tr, k, sensed.pose)
+                if early and not near:
                     # A bump on the way: pushed on at H_3/2, a position-controlled foot
                     # held by the ground drives the body instead — MuJoCo's rough ground,
                     # the L field, seed 0: RR struck a 3 cm bump in phase 2 and dragged
@@ -772,7 +772,6 @@ class FreeGait:
                 events.append(f"touchdown failed: {LEG_NAMES[leg]} {what}; "
                               f"forbidden zone declared at ({wxy[0]:.3f}, {wxy[1]:.3f})")
             self._relift(tr, np.where(tr.stage == "descend", tr.descent_start, tr.lift_z))
-            tr.zones_version = self.terrain.version
             tr.failed = True
             stop = StopReason.TOUCHDOWN_FAILED
         if tr.failed and not tr.landed.all():

@@ -83,10 +83,11 @@ class SensedState:
     - ``contact`` (6,) bool foot contact sensors.
     - ``roll``, ``pitch`` [rad] body attitude (inclinometer), for levelling (eq. 3.19).
     - ``pose_doubt``: the pose may be wrong by more than the feet's margin to a zone or to
-      unswept ground (the robot is stopped for its localization: protection level over the
-      alert limit, an integrity alarm, the position budget exceeded). A tripod in the air
-      then holds its feet up and touches down only once the pose is trusted again, on
-      footholds searched at that pose (``FreeGait``).
+      unswept ground (the localization over its budget, the protection level over the
+      alert limit, an integrity alarm; ``RobotLoop`` sets it in any state but teleop). A
+      tripod in the air then holds its feet where they are; once the pose is trusted again
+      its targets are checked at that pose and searched again if one is no longer valid
+      (``FreeGait``).
     """
 
     t: float
