@@ -346,4 +346,14 @@ class StateLog:
         def check():
             s = self.last()
             return s if s is not None and pred(s) else None
-        return wait_for(check, timeout, what)
+        try:
+            return wait_for(check, timeout, what)
+        except AssertionError as e:
+            # Say where the robot stood: a timeout alone does not tell a slow robot from one
+            # paused or stopped for good (and the last events, which say why).
+            s = self.last()
+            where = ("no state received" if s is None else
+                     f"last state {s.safety.state}/{s.safety.reason} at tick {s.tick}")
+            with self._lock:
+                said = [ev.text for ev in self.events[-5:]]
+            raise AssertionError(f"{e} ({where}; last events: {said})") from None
