@@ -484,15 +484,21 @@ class RobotLoop:
 
     def _stuck(self, now: float) -> None:
         """The safety machine says stuck: the mission's own way on (a detour, a re-plan
-        around the blocking zones) resumes it; otherwise the robot waits for its operator."""
+        around the blocking zones) resumes it, or — its ways on spent — ends it with the
+        rest of its field as remnants (``TrackingParams.out_of_ways``); otherwise the robot
+        waits for its operator."""
         self.stuck_events += 1
         x, y, _ = self.pose()
         near = [z.id for z in self.blocking_zones()]
         ids = (", ".join(near[:8]) + (f" and {len(near) - 8} more" if len(near) > 8 else "")
                or "none")
+        provisional = {z.id for z in self.blocking_zones()
+                       if z.source == "alarm" and z.alarm_id is None}
         if self.mission is not None and self.safety.mission_loaded:
+            # Beside zones still provisional (an object being located) it may not end: the
+            # merger may withdraw them (``_unstick_if_withdrawn``).
             text = self.mission.recover(x, y, self.terrain.zones, self.robot,
-                                        self.terrain.swept)
+                                        self.terrain.swept, may_end=not provisional)
             if self.mission.done:
                 self.safety.resume(now, self.tick_count, text or "")
                 self.safety.mission_done(now, self.tick_count)
@@ -507,8 +513,7 @@ class RobotLoop:
         self.event("warning", "stuck",
                    f"stuck at ({x:.2f}, {y:.2f}) beside zones {ids}: release a zone (mark its "
                    "alarm false), re-plan from here, or drive the robot out")
-        self._stuck_on = {z.id for z in self.blocking_zones()
-                          if z.source == "alarm" and z.alarm_id is None}
+        self._stuck_on = provisional
 
     def _unstick_if_withdrawn(self, now: float) -> None:
         """A robot waiting for its operator beside provisional zones (an object still being

@@ -37,7 +37,7 @@ from robot_server.planning.coverage import CoverageParams, plan_coverage, replan
 from robot_server.planning.footprint import Footprint, step_on_swept
 from robot_server.planning.path import CoveragePath, Segment, SegmentKind
 from robot_server.planning.survey import mission_time_s, paced_eta_s
-from robot_server.remnants import remnants, swept_polygon
+from robot_server.remnants import remnants, swept_polygon, unswept_cells
 from robot_server.scanning import SweepParams, footprint_extent
 from robot_server.tracking import PathTracker, TrackingOutput, TrackingParams
 
@@ -120,10 +120,11 @@ class Mission:
         raise NotImplementedError
 
     def recover(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], robot: SILO6,
-                swept: SweptFn) -> str | None:
+                swept: SweptFn, *, may_end: bool = True) -> str | None:
         """A way on for a robot stuck at (x, y) [m] among ``zones`` (``swept`` its
-        swept-ground map): a sentence saying what the mission changed, or None when it has
-        nothing left to try (the robot waits for its operator)."""
+        swept-ground map): a sentence saying what the mission changed (with ``done`` set
+        when it ended there, ``may_end`` allowing), or None when it has nothing left to try
+        (the robot waits for its operator)."""
         return None
 
     def remnants(self, zones: Sequence[m.ForbiddenZone], swept: SweptFn) -> list[m.Remnant]:
@@ -266,7 +267,7 @@ class TrackedMission(Mission):
     feet's reach, ``planning.footprint``); it is left unswept and reported as a remnant."""
 
     def recover(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], robot: SILO6,
-                swept: SweptFn) -> str | None:
+                swept: SweptFn, *, may_end: bool = True) -> str | None:
         """Stuck on a segment, a way on that changes something each time it is asked from
         the same place (within ``HERE_M``), so the robot never loops on one plan:
 
@@ -277,8 +278,27 @@ class TrackedMission(Mission):
         3. then it also gives up the ground ahead (``BLOCKED_RADIUS_M`` disc
            ``BLOCKED_AHEAD_M`` ahead: a remnant), growing it each time;
         4. a path mission, or after ``TrackingParams.own_recoveries`` from here, None:
-           nothing left to try, the robot waits for its operator.
+           nothing left to try, the robot waits for its operator — unless the mission is a
+           coverage one with ``TrackingParams.out_of_ways`` "end" (and ``own_recoveries``
+           ≥ 1): it ends there (``done``), the rest of its field left as remnants. Not
+           with ``may_end`` False (zones beside it still provisional: they may be withdrawn).
         """
+        text = self._way_on(x, y, zones, robot, swept)
+        p = self.tracker.params if self.tracker is not None else None
+        if text is None and may_end and self.area is not None and p is not None \
+                and p.own_recoveries > 0 and p.out_of_ways == "end":
+            self.done = True
+            poly = self.area_polygon()
+            left = 0.0 if poly is None else float(unswept_cells(poly, swept).area)
+            tries = sum(math.hypot(q[0] - x, q[1] - y) < self.HERE_M for q in self._recoveries)
+            text = (f"no way on from here after {tries} tries: the mission ends, the "
+                    f"{left:.1f} m² of the field not swept left as remnants (the robot stands "
+                    "where it is: drive it out by hand)")
+        return text
+
+    def _way_on(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], robot: SILO6,
+                swept: SweptFn) -> str | None:
+        """``recover``'s ways on in their order; None when none is left."""
         assert self.path is not None and self.tracker is not None
         segs = self.path.segments
         i = min(self.segment, len(segs) - 1)

@@ -96,6 +96,11 @@ class TrackingParams:
       from one place (a detour, a re-plan, backing out, giving up ground:
       ``missions.TrackedMission.recover``) before it waits for its operator; 0: it waits at
       once (an operator who wants to decide each time, or a test of the ways out).
+    - ``out_of_ways``: when those ways are spent (or none is left to try) at one place,
+      ``"end"``: a coverage mission ends, the rest of its field left unswept as remnants and
+      the robot standing where it is (the issue's "never waits forever": an unattended
+      survey ends with its report); ``"wait"``: it waits for its operator. With
+      ``own_recoveries`` 0, and for a path mission, the robot always waits.
     """
 
     speed: Annotated[float, Meta(gt=0.0, description=
@@ -131,6 +136,10 @@ class TrackingParams:
     own_recoveries: Annotated[int, Meta(ge=0, le=100, description=
                               "ways on a stuck robot tries from one place before it waits "
                               "for its operator; 0 = wait at once")] = 6
+    out_of_ways: Annotated[Literal["end", "wait"], Meta(description=
+                           "a coverage mission whose own ways on from one place are spent: "
+                           "end, the rest of the field left as remnants, or wait for its "
+                           "operator")] = "end"
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad parameter (bounds: ``config.check``)."""

@@ -1,10 +1,12 @@
 """A stuck coverage mission never loops on one plan (issue 13): asked again and again from
 the same place, ``TrackedMission.recover`` changes something each time — detours, re-plans
 around the zones, then a growing piece of ground given up as a remnant — and finally says it
-has nothing left, so the robot waits for its operator instead of re-planning forever."""
+has nothing left: the mission ends with the rest of its field as remnants (or, with
+``out_of_ways`` "wait", the robot waits for its operator) instead of re-planning forever."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -72,7 +74,7 @@ def test_recoveries_from_one_place_escalate_and_end() -> None:
     for _ in range(TrackingParams().own_recoveries + 1):
         text = mis.recover(x, y, zones, ROBOT, swept_below(y))
         texts.append(text)
-        paths.append(None if text is None else mis.path)
+        paths.append(None if text is None or mis.done else mis.path)
         if text is None or mis.done:
             break
     assert texts[-1] is None or mis.done, texts
@@ -88,6 +90,25 @@ def test_recoveries_from_one_place_escalate_and_end() -> None:
     # The ground given up is left unswept: a remnant of the mission.
     rem = mis.remnants(zones, swept_below(y))
     assert rem and sum(r.area_m2 for r in rem) > 0
+
+
+@pytest.mark.parametrize("out_of_ways", ["end", "wait"])
+def test_spent_ways_on_end_the_mission_or_wait(out_of_ways: str) -> None:
+    mis, lane, s = on_first_lane()
+    mis.tracker.params = dataclasses.replace(mis.tracker.params, out_of_ways=out_of_ways)
+    x, y = s.start[0] + 0.5 * (s.end[0] - s.start[0]), s.start[1] + 0.5 * (s.end[1] - s.start[1])
+    # Beside provisional zones it may not end (they may be withdrawn): it waits.
+    texts = [mis.recover(x, y, [], ROBOT, swept_below(y), may_end=False)
+             for _ in range(TrackingParams().own_recoveries)]
+    assert None in texts and not mis.done, texts
+    text = mis.recover(x, y, [], ROBOT, swept_below(y))  # its ways on from here are spent
+    if out_of_ways == "wait":
+        assert text is None and not mis.done
+        return
+    assert mis.done and text is not None and text.startswith("no way on from here"), text
+    left = float(text.split("the ")[2].split(" m²")[0])
+    rem = mis.remnants([], swept_below(y))
+    assert abs(left - sum(r.area_m2 for r in rem)) < 0.2, (text, [r.area_m2 for r in rem])
 
 
 def test_a_recovery_elsewhere_starts_again_with_a_detour_or_plain_replan() -> None:
@@ -241,6 +262,8 @@ def test_zones_that_stopped_the_robot_stay_no_go_for_later_replans() -> None:
     # first end: a 4 m × 3 m field took ten stops and 1,463 s (now two, 440 s, the
     # ground beyond the row a remnant). Zones that stopped it once stay no-go.
     mis, _, _ = on_first_lane()
+    # (Waiting when it has nothing left, so the second spot is asked too.)
+    mis.tracker.params = dataclasses.replace(mis.tracker.params, out_of_ways="wait")
     row = [m.ForbiddenZone(x=3.0, y=0.45 * k, radius=0.1, safety_radius=0.35,
                            source="alarm", id=f"z{k}", alarm_id=f"a{k}") for k in range(12)]
     swept = lambda xy: np.asarray(xy)[..., 0] < 2.6  # noqa: E731 (the row's near side)

@@ -207,3 +207,47 @@ def test_the_station_journey_frees_the_robot_each_way_wherever_it_stops(drive_ou
     x0, y0, _ = run.loop.pose()
     tick_until(run, lambda r: math.hypot(r.frame.truth.x - x0, r.frame.truth.y - y0) > 0.3,
                120.0, "walking on 0.3 m after the re-plan")
+
+
+def test_a_coverage_mission_whose_ways_on_are_spent_ends_with_its_remnants():
+    # "It never waits forever" (issue 13): a robot ringed in by alarms (four rings 0.95–1.4 m
+    # round it, deeper than a step, no way out over swept ground) tries its own ways on —
+    # one here (``own_recoveries`` 1) — and then the mission ends (``out_of_ways`` "end",
+    # the default): complete, the rest of the field a remnant that names the alarms, the
+    # robot standing still where it is for its operator to drive out.
+    sc = {**scenario({"type": "coverage", "swath_m": 0.75},
+                     field=[[0.0, -2.0], [4.0, -2.0], [4.0, 2.0], [0.0, 2.0]],
+                     start=(0.6, -1.4, 90.0)),
+          "tracking": {"own_recoveries": 1}}
+    run = prepare(parse_scenario(sc))
+    assert run.loop.mission.tracker.params.out_of_ways == "end"
+    x, y, _ = run.loop.pose()
+    ring = []
+    for rad in (0.95, 1.1, 1.25, 1.4):
+        for a in np.linspace(0.0, 2 * math.pi, int(2 * math.pi * rad / 0.15), endpoint=False):
+            ring.append(run.loop.terrain.add_forbidden(
+                x + rad * math.cos(a), y + rad * math.sin(a), 0.05, 0.125, source="alarm",
+                alarm_id=f"ring-{len(ring)}"))
+    events: list[str] = []
+    on_zone = 0
+    rec = None
+    while not run.loop.mission.done:
+        rec = run.loop.step()
+        events.extend(e.text for e in rec.events)
+        for _, fx, fy, _ in rec.frame.extras.get("touchdowns", ()):
+            on_zone += sum(math.hypot(fx - z.x, fy - z.y) < z.radius for z in ring)
+        assert rec.t < 600.0, (rec.safety.state.value, events[-3:])
+    assert not any("release a zone" in t for t in events), events  # it never waited
+    end = next(t for t in events if "no way on from here" in t)
+    assert "the mission ends" in end and "remnants" in end, end
+    (report,) = run.loop.take_reports()
+    assert report.end == "complete"
+    field_m2 = 16.0
+    assert sum(r.area_m2 for r in report.remnants) > 0.5 * field_m2
+    assert any(r.alarm_ids and set(r.alarm_ids) <= {z.alarm_id for z in ring}
+               for r in report.remnants)
+    assert on_zone == 0
+    # It stands still: no command moves it once the mission has ended.
+    for _ in range(20):
+        r = run.loop.step()
+        assert r.command.speed == 0.0 and r.command.yaw_rate == 0.0
