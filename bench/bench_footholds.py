@@ -72,6 +72,27 @@ def median_time(fn, repeats: int, clock=time.perf_counter) -> float:  # noqa: AN
     return statistics.median(times)
 
 
+def swept_margin_rows(params: GaitParams) -> list[dict]:
+    """The search with unswept ground forbidden (``TerrainMap.swept_around`` probes the margin
+    in 8 directions at radii half a cell apart, so its cost grows with the margin)."""
+    tm = terrain()
+    tm.require_swept = True
+    tm.mark_swept_polygon(np.array([[-1.0, -0.655], [1.0, -0.655], [1.0, 0.655],
+                                    [-1.0, 0.655]]))
+    rows = []
+    for n in (15, 40):
+        prob = problem(n)
+        base = None
+        for margin in (0.02, 0.035):
+            tm.swept_margin = margin
+            t = median_time(lambda prob=prob: search_footholds(prob, params, tm.forbidden),
+                            repeats=51 if n == 15 else 21, clock=time.process_time)
+            base = base or t
+            rows.append({"n": n, "swept_margin_m": margin, "cpu_ms": 1e3 * t,
+                         "ratio": t / base})
+    return rows
+
+
 def main() -> dict:
     params, tm = GaitParams(), terrain()
     rows = []
@@ -109,8 +130,17 @@ def main() -> dict:
               f"{r['loop_ms']:.0f} | "
               f"{r['speedup']:.0f}× ({r['speedup_full']:.0f}×) | ≤ {r['target_ms']:.0f} | "
               f"{'yes' if r['meets_target'] else 'NO'} | {'yes' if r['same_result'] else 'NO'} |")
+    swept = swept_margin_rows(params)
+    print("\nSwept ground required (a 1.31 m swath swept ahead, 4 zones per m²): the search "
+          "at the old fixed swept margin and at stop 30's (0.02 + one σ of the head, ~0.035 m)")
+    print("| N | swept margin [m] | search CPU [ms] | of the 0.02 m margin's |")
+    print("|---|---|---|---|")
+    for r in swept:
+        print(f"| {r['n']} | {r['swept_margin_m']:.3f} | {r['cpu_ms']:.3f} | "
+              f"{r['ratio']:.2f}× |")
     result = {
         "benchmark": "footholds",
+        "swept_margin": swept,
         "python": platform.python_version(),
         "numpy": np.__version__,
         "machine": platform.machine(),

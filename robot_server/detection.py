@@ -23,6 +23,7 @@ only slows the body.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,7 @@ from robot_server.scanning import (
     SweepParams,
     SweepTick,
     SweptGround,
+    head_world_covariance,
     sweep_lead,
     walks_on_swept_ground,
 )
@@ -138,6 +140,8 @@ class DetectionPipeline:
         pose = BodyPose(float(estimate.x), float(estimate.y), 0.0, float(roll), float(pitch),
                         float(estimate.yaw))
         P = np.asarray(estimate.P, float)[:3, :3]
+        if self.unit.terrain is not None:
+            self.unit.terrain.swept_margin = self.swept_margin(P, pose.yaw)
         tick = self.unit.sweep(frame.t, dt, pose)
         self._pending = (tick, P)
         lead = self.unit.arm_sweep.lead_m(pose, self.robot)
@@ -168,6 +172,17 @@ class DetectionPipeline:
             self._gate_state = state
         return DetectionTick(gated, gate, float(lead), tick.t, tick.head_body, tick.q,
                              result.alarms, result.merge.zones, n, event, result.swept)
+
+    def swept_margin(self, P: np.ndarray, yaw: float) -> float:
+        """[m] the swept ground a foot needs around it with the pose covariance ``P`` (3 × 3,
+        [m², rad²]) at yaw ``yaw`` [rad]: ``SweepParams.swept_margin_m`` plus
+        ``swept_margin_sigmas`` times the largest σ of the head's world position at the far
+        end of a pass (``head_world_covariance``)."""
+        p = self.sweep_params
+        far = np.array([p.line_x_max_m, p.half_width_m])
+        cov = head_world_covariance(P, yaw, far, self.unit.merger.params.arm_sigma_m)
+        sigma = math.sqrt(max(float(np.linalg.eigvalsh(cov)[-1]), 0.0))
+        return p.swept_margin_m + p.swept_margin_sigmas * sigma
 
     def flush(self, record: RecordAlarm | None = None) -> ScanResult:
         """Close every open cluster (end of the mission); zones go into the terrain map."""

@@ -152,6 +152,17 @@ class SweepParams:
       tick of walking (0.005): 0.016, rounded up to 0.02 m.
     - ``edge_m`` samples this close to a pass end are flagged (alarms peaking there are left
       to the neighbouring lane).
+    - ``swept_margin_m`` + ``swept_margin_sigmas`` · σ_head: a foot lands only where the
+      ground this far around it is swept (``TerrainMap.swept_margin``, set every tick by
+      ``detection.DetectionPipeline``). The base is ``min_lead_m``'s budget (raster,
+      scallops, a tick of walking: 0.02 m); σ_head is the standard deviation of the head's
+      estimated world position at the far end of a pass (largest axis of
+      ``head_world_covariance`` at (``line_x_max_m``, ``half_width_m``)): the swept map was
+      drawn through the pose estimate, whose error there reaches the yaw error times a
+      0.97 m lever (MuJoCo rough ground, the 6 m × 5 m field, seed 5: head error p95
+      2.8 cm, max 4.0 cm with the EKF's position error p95 1.9 cm and yaw error p95 1.3°; a
+      foot landed on ground the head had truly missed by a centimetre with the old fixed
+      0.02 m). One σ, not fit to a run: with RTK it adds ~1.4 cm.
     """
 
     footprint_radius_m: Annotated[float, Meta(gt=0.0, description=
@@ -175,6 +186,12 @@ class SweepParams:
                           "swept ground wanted ahead of the front touchdown [m]")] = 0.02
     edge_m: Annotated[float, Meta(description=
                       "samples this close to a pass end are flagged [m]")] = 0.03
+    swept_margin_m: Annotated[float, Meta(ge=0.0, le=0.2, description=
+                              "swept ground a foot needs around it, before the pose's "
+                              "share [m]")] = 0.02
+    swept_margin_sigmas: Annotated[float, Meta(ge=0.0, le=5.0, description=
+                                   "… plus this many σ of the head's estimated world "
+                                   "position at a pass's far end [-]")] = 1.0
 
     @property
     def pass_spacing_m(self) -> float:
@@ -577,6 +594,9 @@ class SweptGround(Protocol):
 
     def remove_forbidden(self, x: float, y: float, radius: float | None = None) -> int:
         ...
+
+    swept_margin: float
+    """[m] swept ground a foot needs around it (``SweepParams.swept_margin_m``)."""
 
 
 RecordAlarm = Callable[[AlarmRecord], Alarm | None]

@@ -40,7 +40,9 @@ class TerrainMap:
       sweeping time and the foot placed through the estimate at landing time; their
       difference (a yaw error of 1° is 9 mm at a foot 0.53 m from the centre) must not put a
       foot on unswept ground. Default 0.02 m, the accuracy of SPEC §1 (and the margin the
-      planner's footprint model keeps, ``planning.footprint``).
+      planner's footprint model keeps, ``planning.footprint``); with detection on, the
+      robot's ``DetectionPipeline`` sets it every tick to ``SweepParams.swept_margin_m``
+      plus a σ of the head's estimated position (the pose's share of that difference).
     """
 
     def __init__(
