@@ -188,8 +188,14 @@ class DetectorHead:
                              f"{tt.shape} and {hb.shape}")
         self._cmd = (tt, hb)
 
-    def sense(self, pose: BodyPose) -> None:
-        """Read the detector along the commanded path with the body at ``pose`` (true)."""
+    def sense(self, pose: BodyPose, end: BodyPose | None = None, t0: float = 0.0,
+              dt: float = 0.0) -> None:
+        """Read the detector along the commanded path with the body at ``pose`` (true). With
+        ``end`` (the true pose ``dt`` [s] after ``pose``, taken at time ``t0`` [s]) each sample
+        is placed with the body where it was at the sample's time (the two placements blended
+        linearly: within a 0.1 s period the body turns under 0.01 rad): the body walks on
+        while the arm sweeps, and only the simulator knows by how much (the robot places
+        every sample of a period with its pose at the period's start)."""
         if self._cmd is None:
             return
         t, hb = self._cmd
@@ -198,6 +204,9 @@ class DetectorHead:
             self._out = DetectorSamples(t, hb, np.zeros(0), np.zeros(0))
             return
         world = pose.to_world(hb)[:, :2]
+        if end is not None and dt > 0:
+            f = np.clip((t - t0) / dt, 0.0, 1.0)[:, None]
+            world = (1.0 - f) * world + f * end.to_world(hb)[:, :2]
         sig, h = self.detector.sense(world)
         self._out = DetectorSamples(t, hb, sig, h)
         self._truth = world

@@ -185,8 +185,7 @@ class KinematicBackend:
         effects."""
         if dt <= 0:
             raise ValueError(f"dt must be > 0, got {dt}")
-        if self._head is not None:  # the head follows its path from the current true pose
-            self._head.sense(self.truth_pose())
+        start = (self.truth_pose(), self._t) if self._head is not None else None
         b_cmd = self.robot.forward_kinematics(self._q)
         # A foot that met the ground part-way through a step is blocked there: it sits
         # ``_blocked`` short of its command while it stays down. Raising the command first
@@ -248,6 +247,8 @@ class KinematicBackend:
         if state != self._state:
             self._state = state
             self._apply_backlash(state)
+        if start is not None:  # the head swept its path while the body moved
+            self._head.sense(start[0], self.truth_pose(), start[1], dt)
 
     def close(self) -> None:
         """Nothing to release."""

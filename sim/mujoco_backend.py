@@ -484,8 +484,7 @@ class MujocoBackend:
         detection, touchdowns and effects."""
         if not dt > 0:
             raise ValueError(f"dt must be > 0, got {dt}")
-        if self._head is not None:  # the head follows its path from the current true pose
-            self._head.sense(self.truth_pose())
+        start = (self.truth_pose(), self.t) if self._head is not None else None
         n = max(1, int(round(dt / self.dt_physics)))
         m, d = self.model, self.data
         p = self.params
@@ -517,6 +516,8 @@ class MujocoBackend:
                         self._touch_down(leg, hold=p.touchdown_hold)
                         watched = [k for k in watched if k != leg]
         self._after_step()
+        if start is not None:  # the head swept its path while the body moved
+            self._head.sense(start[0], self.truth_pose(), start[1], dt)
 
     def close(self) -> None:
         """Nothing to release (the model and data are freed with the object)."""

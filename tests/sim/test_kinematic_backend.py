@@ -191,3 +191,31 @@ def test_foot_slip_moves_touchdowns_within_its_bound() -> None:
 def test_effect_entries_are_validated(entry: dict, name: str) -> None:
     with pytest.raises(ValueError, match=name):
         effect_from_dict(entry)
+
+
+@pytest.mark.parametrize("backend", ["kinematic", "mujoco"])
+def test_the_true_head_follows_the_body_through_the_period(backend: str) -> None:
+    # The robot places every sample of a period with its pose at the period's start; the
+    # world must not: the body walks on while the arm sweeps (the judge of "no foot on
+    # unswept ground" and the detector's readings both use where the head truly was).
+    from sim.run import prepare
+    from sim.scenario import parse_scenario
+    sc = {"seed": 1, "backend": backend, "duration_s": 60, "localization": "truth",
+          "start": {"x": 0.5, "y": 0.5, "yaw_deg": 30.0}, "sensors": {"detector": {}},
+          "speed_mps": 0.05, "mission": {"type": "open_loop", "crab_deg": 0.0}}
+    run = prepare(parse_scenario(sc))
+    prev = run.loop.step().frame
+    moved, checked = 0.0, 0
+    for _ in range(400):
+        rec = run.loop.step()
+        f = rec.frame
+        tr, ds = f.extras.get("head_truth_xy"), f.extras.get("detector")
+        if tr is not None and ds is not None and len(ds.t) > 1:
+            w0 = prev.truth.to_world(ds.head_body)[:, :2]
+            w1 = f.truth.to_world(ds.head_body)[:, :2]
+            frac = np.clip((np.asarray(ds.t) - prev.t) / (f.t - prev.t), 0.0, 1.0)[:, None]
+            assert np.allclose(tr, (1 - frac) * w0 + frac * w1, atol=1e-9)
+            moved = max(moved, float(np.abs(w1 - w0).max()))
+            checked += 1
+        prev = f
+    assert checked > 50 and moved > 1e-3  # the body did move within periods
