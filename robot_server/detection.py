@@ -176,13 +176,21 @@ class DetectionPipeline:
     def swept_margin(self, P: np.ndarray, yaw: float) -> float:
         """[m] the swept ground a foot needs around it with the pose covariance ``P`` (3 × 3,
         [m², rad²]) at yaw ``yaw`` [rad]: ``SweepParams.swept_margin_m`` plus
-        ``swept_margin_sigmas`` times the largest σ of the head's world position at the far
-        end of a pass (``head_world_covariance``)."""
+        ``swept_margin_sigmas`` times the largest σ of the head's world position at either
+        far corner of a pass (``head_world_covariance``), at most ``MAX_SWEPT_MARGIN_M``."""
         p = self.sweep_params
-        far = np.array([p.line_x_max_m, p.half_width_m])
-        cov = head_world_covariance(P, yaw, far, self.unit.merger.params.arm_sigma_m)
-        sigma = math.sqrt(max(float(np.linalg.eigvalsh(cov)[-1]), 0.0))
-        return p.swept_margin_m + p.swept_margin_sigmas * sigma
+        arm = self.unit.merger.params.arm_sigma_m
+        var = max(float(np.linalg.eigvalsh(head_world_covariance(
+            P, yaw, np.array([p.line_x_max_m, side * p.half_width_m]), arm))[-1])
+            for side in (1.0, -1.0))  # a position–yaw correlation favours one corner
+        margin = p.swept_margin_m + p.swept_margin_sigmas * math.sqrt(max(var, 0.0))
+        # A pose this uncertain has no swept ground to stand on (the gait then stops: no
+        # foothold); the cap keeps the probes of ``swept_around`` bounded, NaN included.
+        return min(margin, self.MAX_SWEPT_MARGIN_M) if math.isfinite(margin) \
+            else self.MAX_SWEPT_MARGIN_M
+
+    MAX_SWEPT_MARGIN_M = 0.2
+    """[m] the largest swept margin ``swept_margin`` gives (also for a covariance with NaN)."""
 
     def flush(self, record: RecordAlarm | None = None) -> ScanResult:
         """Close every open cluster (end of the mission); zones go into the terrain map."""

@@ -494,7 +494,11 @@ class RobotLoop:
                or "none")
         provisional = {z.id for z in self.blocking_zones()
                        if z.source == "alarm" and z.alarm_id is None}
-        if self.mission is not None and self.safety.mission_loaded:
+        # Only a mission's own stop: stuck while an operator drives by hand, the robot
+        # stays theirs (a way on would hand control back to the mission, or end it).
+        was = None if self.last is None else self.last.safety.state
+        if self.mission is not None and self.safety.mission_loaded \
+                and was is SafetyState.MISSION:
             # Beside zones still provisional (an object being located) it may not end: the
             # merger may withdraw them (``_unstick_if_withdrawn``).
             text = self.mission.recover(x, y, self.terrain.zones, self.robot,
@@ -526,6 +530,8 @@ class RobotLoop:
         if not gone or not self.safety.mission_loaded:
             return
         self._stuck_on = set()
+        if self.mission is not None:
+            self.mission.forget_recoveries()
         text = f"provisional zone(s) {', '.join(gone)} withdrawn: resuming"
         self.event("info", "stuck", text)
         self.safety.resume(now, self.tick_count, text)
@@ -641,10 +647,12 @@ class RobotLoop:
         self.safety.pause(self.now(), self.tick_count)
 
     def resume(self, mission_id: str | None = None) -> None:
-        """``mission.resume``."""
+        """``mission.resume``: the operator's; the mission's own ways on start afresh."""
         self.check_mission(mission_id)
         self.safety.resume(self.now(), self.tick_count)
         self.teleop_source.clear()
+        if self.mission is not None:
+            self.mission.forget_recoveries()
 
     def abort(self, mission_id: str | None = None) -> None:
         """``mission.abort``: the mission is dropped (its report says so)."""

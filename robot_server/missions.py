@@ -37,7 +37,7 @@ from robot_server.planning.coverage import CoverageParams, plan_coverage, replan
 from robot_server.planning.footprint import Footprint, step_on_swept
 from robot_server.planning.path import CoveragePath, Segment, SegmentKind
 from robot_server.planning.survey import mission_time_s, paced_eta_s
-from robot_server.remnants import remnants, swept_polygon, unswept_cells
+from robot_server.remnants import remnants, swept_polygon
 from robot_server.scanning import SweepParams, footprint_extent
 from robot_server.tracking import PathTracker, TrackingOutput, TrackingParams
 
@@ -126,6 +126,9 @@ class Mission:
         when it ended there, ``may_end`` allowing), or None when it has nothing left to try
         (the robot waits for its operator)."""
         return None
+
+    def forget_recoveries(self) -> None:
+        """The operator stepped in: the mission's own ways on start afresh."""
 
     def remnants(self, zones: Sequence[m.ForbiddenZone], swept: SweptFn) -> list[m.Remnant]:
         """The parts of the mission's field left unswept (coverage missions)."""
@@ -283,18 +286,31 @@ class TrackedMission(Mission):
            ≥ 1): it ends there (``done``), the rest of its field left as remnants. Not
            with ``may_end`` False (zones beside it still provisional: they may be withdrawn).
         """
+        assert self.tracker is not None
+        p = self.tracker.params
         text = self._way_on(x, y, zones, robot, swept)
-        p = self.tracker.params if self.tracker is not None else None
-        if text is None and may_end and self.area is not None and p is not None \
+        # A way that does not apply here (no plan from this spot) is no reason to stop
+        # trying: the later ones differ (backing out first, giving up ground ahead).
+        while text is None and self.area is not None and self._tries_here(x, y) < \
+                p.own_recoveries:
+            text = self._way_on(x, y, zones, robot, swept)
+        if text is None and may_end and self.area is not None \
                 and p.own_recoveries > 0 and p.out_of_ways == "end":
             self.done = True
-            poly = self.area_polygon()
-            left = 0.0 if poly is None else float(unswept_cells(poly, swept).area)
-            tries = sum(math.hypot(q[0] - x, q[1] - y) < self.HERE_M for q in self._recoveries)
-            text = (f"no way on from here after {tries} tries: the mission ends, the "
-                    f"{left:.1f} m² of the field not swept left as remnants (the robot stands "
-                    "where it is: drive it out by hand)")
+            left = sum(r.area_m2 for r in self.remnants(zones, swept))
+            text = (f"no way on left from here ({p.own_recoveries} tried): the mission ends, "
+                    f"the {left:.1f} m² of the field not swept left as remnants (the robot "
+                    "stands where it is: drive it out by hand)")
         return text
+
+    def _tries_here(self, x: float, y: float) -> int:
+        """Ways on asked for within ``HERE_M`` of (x, y) [m]."""
+        return sum(math.hypot(q[0] - x, q[1] - y) < self.HERE_M for q in self._recoveries)
+
+    def forget_recoveries(self) -> None:
+        """The operator stepped in (re-planned, resumed, a provisional zone went): the
+        mission's own ways on start afresh everywhere."""
+        self._recoveries.clear()
 
     def _way_on(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], robot: SILO6,
                 swept: SweptFn) -> str | None:
@@ -357,6 +373,7 @@ class TrackedMission(Mission):
         here (and may drive the robot elsewhere by hand first)."""
         if self.area is None:
             return None
+        self.forget_recoveries()
         return self._replan(x, y, zones, swept, heading=heading)
 
     NEAR_M = 1.5

@@ -156,8 +156,9 @@ class SweepParams:
       ground this far around it is swept (``TerrainMap.swept_margin``, set every tick by
       ``detection.DetectionPipeline``). The base is ``min_lead_m``'s budget (raster,
       scallops, a tick of walking: 0.02 m); σ_head is the standard deviation of the head's
-      estimated world position at the far end of a pass (largest axis of
-      ``head_world_covariance`` at (``line_x_max_m``, ``half_width_m``)): the swept map was
+      estimated world position at a pass's far corners (largest axis of
+      ``head_world_covariance`` at (``line_x_max_m``, ±``half_width_m``); at most 0.2 m in
+      all, NaN included: no swept ground for a pose that uncertain): the swept map was
       drawn through the pose estimate, whose error there reaches the yaw error times a
       0.97 m lever (MuJoCo rough ground, the 6 m × 5 m field, seed 5: head error p95
       2.8 cm, max 4.0 cm with the EKF's position error p95 1.9 cm and yaw error p95 1.3°; a

@@ -41,6 +41,14 @@ def test_margin_is_the_base_plus_one_sigma_of_the_head_at_a_pass_far_end() -> No
     # Turned a quarter the same σ (the covariance is isotropic in x, y).
     assert det.swept_margin(P, math.pi / 2) == pytest.approx(det.swept_margin(P, 0.0))
     # The σ count scales the pose's share; 0 restores the fixed margin (plus nothing).
+    # A position–yaw correlation makes one far corner worse than the other: the larger.
+    Pc = P.copy()
+    Pc[0, 2] = Pc[2, 0] = 0.9 * s_xy * s_yaw
+    worst = max(det.swept_margin(Pc, 0.0), det.swept_margin(Pc, math.pi))
+    assert det.swept_margin(Pc, 0.0) == pytest.approx(worst)
+    # No number, or a huge one: capped (no swept ground to stand on; the probes bounded).
+    assert det.swept_margin(np.full((3, 3), np.nan), 0.0) == det.MAX_SWEPT_MARGIN_M
+    assert det.swept_margin(np.diag([4.0, 4.0, 0.1]), 0.0) == det.MAX_SWEPT_MARGIN_M
     det0 = pipeline(swept_margin_sigmas=0.0)
     assert det0.swept_margin(P, 0.0) == pytest.approx(p.swept_margin_m)
     with pytest.raises(ValueError, match="swept_margin"):
@@ -60,7 +68,8 @@ def test_the_robot_sets_the_margin_from_its_ekf_every_tick() -> None:
         seen.append((run.loop.terrain.swept_margin, want))
     got, want = np.array(seen).T
     assert np.allclose(got, want)
-    assert got.min() > SweepParams().swept_margin_m  # the EKF is never certain
+    arm = run.loop.detection.unit.merger.params.arm_sigma_m
+    assert got.min() > SweepParams().swept_margin_m + arm + 0.005  # the EKF's share
     # A foot 0.035 m inside the edge of swept ground (the raster keeps only whole cells: a
     # foot needs the margin plus ~0.012 m): allowed by the fixed 0.02 m, not now.
     t = run.loop.terrain

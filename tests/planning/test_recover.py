@@ -105,10 +105,25 @@ def test_spent_ways_on_end_the_mission_or_wait(out_of_ways: str) -> None:
     if out_of_ways == "wait":
         assert text is None and not mis.done
         return
-    assert mis.done and text is not None and text.startswith("no way on from here"), text
+    assert mis.done and text is not None and text.startswith("no way on left from here"), text
     left = float(text.split("the ")[2].split(" m²")[0])
     rem = mis.remnants([], swept_below(y))
     assert abs(left - sum(r.area_m2 for r in rem)) < 0.2, (text, [r.area_m2 for r in rem])
+
+
+def test_the_operators_replan_starts_the_ways_on_afresh() -> None:
+    # Spent at one spot, then the operator re-plans from there (or resumes): stuck there
+    # again, the mission tries its own ways once more instead of ending at once.
+    mis, lane, s = on_first_lane()
+    x, y = walk_lane(mis, s, 1.5)
+    swept = lane_swept(s, x, y)
+    for _ in range(TrackingParams().own_recoveries):
+        mis.recover(x, y, [], ROBOT, swept, may_end=False)
+    assert mis._tries_here(x, y) >= TrackingParams().own_recoveries
+    mis.replan(x, y, [], swept, s.heading)
+    assert mis._tries_here(x, y) == 0
+    text = mis.recover(x, y, [], ROBOT, swept)
+    assert text is not None and not mis.done, text
 
 
 def test_a_recovery_elsewhere_starts_again_with_a_detour_or_plain_replan() -> None:

@@ -238,7 +238,7 @@ def test_a_coverage_mission_whose_ways_on_are_spent_ends_with_its_remnants():
             on_zone += sum(math.hypot(fx - z.x, fy - z.y) < z.radius for z in ring)
         assert rec.t < 600.0, (rec.safety.state.value, events[-3:])
     assert not any("release a zone" in t for t in events), events  # it never waited
-    end = next(t for t in events if "no way on from here" in t)
+    end = next(t for t in events if "no way on left from here" in t)
     assert "the mission ends" in end and "remnants" in end, end
     (report,) = run.loop.take_reports()
     assert report.end == "complete"
