@@ -216,6 +216,7 @@ class RobotLoop:
         self._mission_t0: float | None = None
         self.stuck_events = 0
         self._stuck_on: set[str] = set()
+        self._stuck_since = 0.0
         """Provisional zones beside a robot waiting for its operator (``_stuck``)."""
         self._restore_alarm_zones()
 
@@ -482,23 +483,31 @@ class RobotLoop:
         return [z for z in self.terrain.zones
                 if math.hypot(z.x - x, z.y - y) <= self.BLOCKING_M + z.safety_radius]
 
-    def _stuck(self, now: float) -> None:
+    PROVISIONAL_WAIT_S = 60.0
+    """[s] how long a robot whose ways on are spent waits beside provisional zones for the
+    merger to withdraw them before its mission may end (``_unstick_if_withdrawn``; the
+    merger closes a cluster 5.5 s after its last sample, yet on MuJoCo's rough ground, the
+    8 m × 6 m L, seed 5, five provisional zones stood for good beside a robot that could not
+    sweep their objects again)."""
+
+    def _stuck(self, now: float, again: bool = False) -> None:
         """The safety machine says stuck: the mission's own way on (a detour, a re-plan
         around the blocking zones) resumes it, or — its ways on spent — ends it with the
         rest of its field as remnants (``TrackingParams.out_of_ways``); otherwise the robot
-        waits for its operator."""
-        self.stuck_events += 1
+        waits for its operator. ``again``: the same stop, after ``PROVISIONAL_WAIT_S``
+        beside provisional zones (they no longer hold the end back)."""
+        self.stuck_events += 0 if again else 1
         x, y, _ = self.pose()
         near = [z.id for z in self.blocking_zones()]
         ids = (", ".join(near[:8]) + (f" and {len(near) - 8} more" if len(near) > 8 else "")
                or "none")
-        provisional = {z.id for z in self.blocking_zones()
-                       if z.source == "alarm" and z.alarm_id is None}
+        provisional = set() if again else {z.id for z in self.blocking_zones()
+                                           if z.source == "alarm" and z.alarm_id is None}
         # Only a mission's own stop: stuck while an operator drives by hand, the robot
         # stays theirs (a way on would hand control back to the mission, or end it).
         was = None if self.last is None else self.last.safety.state
         if self.mission is not None and self.safety.mission_loaded \
-                and was is SafetyState.MISSION:
+                and (again or was is SafetyState.MISSION):
             # Beside zones still provisional (an object being located) it may not end: the
             # merger may withdraw them (``_unstick_if_withdrawn``).
             text = self.mission.recover(x, y, self.terrain.zones, self.robot,
@@ -517,7 +526,7 @@ class RobotLoop:
         self.event("warning", "stuck",
                    f"stuck at ({x:.2f}, {y:.2f}) beside zones {ids}: release a zone (mark its "
                    "alarm false), re-plan from here, or drive the robot out")
-        self._stuck_on = provisional
+        self._stuck_on, self._stuck_since = provisional, now
 
     def _unstick_if_withdrawn(self, now: float) -> None:
         """A robot waiting for its operator beside provisional zones (an object still being
@@ -527,6 +536,10 @@ class RobotLoop:
         it stops again and its mission's ways on start afresh."""
         have = {z.id for z in self.terrain.zones}
         gone = sorted(self._stuck_on - have)
+        if not gone and now - self._stuck_since > self.PROVISIONAL_WAIT_S:
+            self._stuck_on = set()
+            self._stuck(now, again=True)
+            return
         if not gone or not self.safety.mission_loaded:
             return
         self._stuck_on = set()
