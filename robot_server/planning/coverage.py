@@ -649,18 +649,29 @@ def _plan_in_lane_frame(problem: _Problem, params: CoverageParams, replan: bool)
             g for g in (region.region.buffer(-(d - lateral), join_style="mitre")
                         for d in (corner, front)) if not g.is_empty)
 
-    start_comp = region.component_of(problem.start) if problem.start else None
+    # A re-plan's start is where the robot steps onto the walkable region (``_step_onto``).
+    entry = (_step_onto(problem) if replan else problem.start) if problem.start else None
+    start_comp = region.component_of(entry) if entry else None
     if start_comp is None and cells:
         y, x0, _ = cells[0].lanes[0]
         start_comp = region.component_of((x0, y))
+    reachable = []
     for cell in cells:
         y, x0, x1 = cell.lanes[0]
         if start_comp is not None and region.component_of(((x0 + x1) / 2, y)) != start_comp:
+            if replan:
+                # A stuck robot's re-plan covers what it can reach; the rest stays unswept,
+                # a remnant ("not reached"). Refusing the whole plan for one cell shut
+                # every way on at once (MuJoCo rough, the 8 m × 6 m L, seed 5: six ways in
+                # one tick, then 62 % of the field a remnant).
+                continue
             raise ValueError(
                 f"unreachable cell: the cell around lane-frame ({(x0 + x1) / 2:.2f}, {y:.2f}) "
                 "cannot be reached from the start without crossing an obstacle or the "
                 "headland clearance"
             )
+        reachable.append(cell)
+    cells = reachable
 
     if problem.start is not None:
         s = problem.start

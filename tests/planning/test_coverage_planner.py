@@ -284,17 +284,25 @@ def test_swept_area_and_grid_fraction() -> None:
         swept_area([(0.0, 0.0), (1.0, 0.0)], 0.0)
 
 
-def test_replan_names_a_cell_cut_off_by_a_new_obstacle() -> None:
+def test_replan_covers_what_it_can_reach_when_a_new_obstacle_cuts_a_cell_off() -> None:
     # A wall found across the whole field (gaps of 0.1 m < the 0.375 m clearance) leaves the
-    # unswept far side unreachable: the re-plan says so instead of silently skipping it.
+    # unswept far side unreachable: a stuck robot's re-plan covers the near side and leaves
+    # the far side unswept (the mission reports it as a remnant, "not reached"); refusing
+    # the whole plan shut every way on at once (MuJoCo rough, the 8 m × 6 m L, seed 5).
     field = box(0, 0, 8, 4)
     params = CoverageParams(SWATH, feet=False, angle_deg=0.0)
     path = plan_coverage(field, params, start=(0.4, 0.4))
     done = CoveragePath(path.segments[:1])  # the first swath only
     wall = box(0.1, 1.9, 7.9, 2.1)
+    new = replan_coverage(field, path, swept=swept_area(done, SWATH),
+                          start=done.segments[0].end, new_obstacles=[wall], params=params)
+    legs = shapely.MultiLineString([[q.start, q.end] for q in new.segments])
+    assert len(new.segments) and legs.bounds[3] < 1.9  # never past the wall
+    near = box(0.375, 0.375, 7.625, 1.9 - 0.375)  # the near side inside the clearances
+    assert swept_area(done, SWATH).union(swept_area(new, SWATH)).buffer(1e-6).covers(near)
+    # A first plan (no re-plan) still refuses a field it cannot cover.
     with pytest.raises(ValueError, match="unreachable cell"):
-        replan_coverage(field, path, swept=swept_area(done, SWATH), start=done.segments[0].end,
-                        new_obstacles=[wall], params=params)
+        plan_coverage(field, params, start=(0.4, 0.4), obstacles=[wall])
 
 
 def _walked_lanes(x1: float, ys: np.ndarray, rng: np.random.Generator) -> np.ndarray:
