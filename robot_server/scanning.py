@@ -192,7 +192,7 @@ class SweepParams:
                               "share [m]")] = 0.02
     swept_margin_sigmas: Annotated[float, Meta(ge=0.0, le=5.0, description=
                                    "… plus this many σ of the head's estimated world "
-                                   "position at a pass's far end [-]")] = 1.0
+                                   "position at a pass's far corners [-]")] = 1.0
 
     @property
     def pass_spacing_m(self) -> float:
