@@ -216,8 +216,9 @@ class RobotLoop:
         self._mission_t0: float | None = None
         self.stuck_events = 0
         self._stuck_on: set[str] = set()
-        self._stuck_since = 0.0
         """Provisional zones beside a robot waiting for its operator (``_stuck``)."""
+        self._stuck_since = 0.0
+        """[s] when it began waiting beside them (``PROVISIONAL_WAIT_S``)."""
         self._restore_alarm_zones()
 
     # ------------------------------------------------------------------ clock and state
@@ -498,10 +499,11 @@ class RobotLoop:
         beside provisional zones (they no longer hold the end back)."""
         self.stuck_events += 0 if again else 1
         x, y, _ = self.pose()
-        near = [z.id for z in self.blocking_zones()]
+        blocking = self.blocking_zones()
+        near = [z.id for z in blocking]
         ids = (", ".join(near[:8]) + (f" and {len(near) - 8} more" if len(near) > 8 else "")
                or "none")
-        provisional = set() if again else {z.id for z in self.blocking_zones()
+        provisional = set() if again else {z.id for z in blocking
                                            if z.source == "alarm" and z.alarm_id is None}
         # Only a mission's own stop: stuck while an operator drives by hand, the robot
         # stays theirs (a way on would hand control back to the mission, or end it).

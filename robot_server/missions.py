@@ -303,9 +303,13 @@ class TrackedMission(Mission):
                     "stands where it is: drive it out by hand)")
         return text
 
+    def _here(self, x: float, y: float) -> list[tuple[float, float, float]]:
+        """The ways on asked for within ``HERE_M`` of (x, y) [m] (``_recoveries``' entries)."""
+        return [q for q in self._recoveries if math.hypot(q[0] - x, q[1] - y) < self.HERE_M]
+
     def _tries_here(self, x: float, y: float) -> int:
-        """Ways on asked for within ``HERE_M`` of (x, y) [m]."""
-        return sum(math.hypot(q[0] - x, q[1] - y) < self.HERE_M for q in self._recoveries)
+        """How many ways on were asked for within ``HERE_M`` of (x, y) [m]."""
+        return len(self._here(x, y))
 
     def forget_recoveries(self) -> None:
         """The operator stepped in (re-planned, resumed, a provisional zone went): the
@@ -319,7 +323,7 @@ class TrackedMission(Mission):
         segs = self.path.segments
         i = min(self.segment, len(segs) - 1)
         seg = segs[i]
-        here = [p for p in self._recoveries if math.hypot(p[0] - x, p[1] - y) < self.HERE_M]
+        here = self._here(x, y)
         tries = len(here)
         # The way it was stuck on is the segment of its first stop here: after a re-plan the
         # current segment is the new plan's first leg, whose heading is not where it could

@@ -168,9 +168,10 @@ class DetectorHead:
     """The simulated scanning arm's head behind a backend's ``ScanningPort.command_arm``.
 
     ``command(t, head_body)`` stores the head path the robot asked for the next period;
-    ``sense(pose)`` reads the detector along it with the body at its *true* ``pose`` (only the
-    simulator knows where the head really is); ``take_extras()`` returns the readings and the
-    true head positions once (the backend puts them in the next frame's ``extras``).
+    ``sense(pose, end, t0, dt)`` reads the detector along it with the body at its *true*
+    poses through the period (only the simulator knows where the head really is);
+    ``take_extras()`` returns the readings and the true head positions once (the backend
+    puts them in the next frame's ``extras``).
     """
 
     def __init__(self, detector: DetectorSim) -> None:
@@ -188,14 +189,13 @@ class DetectorHead:
                              f"{tt.shape} and {hb.shape}")
         self._cmd = (tt, hb)
 
-    def sense(self, pose: BodyPose, end: BodyPose | None = None, t0: float = 0.0,
-              dt: float = 0.0) -> None:
-        """Read the detector along the commanded path with the body at ``pose`` (true). With
-        ``end`` (the true pose ``dt`` [s] after ``pose``, taken at time ``t0`` [s]) each sample
-        is placed with the body where it was at the sample's time (the two placements blended
-        linearly: within a 0.1 s period the body turns under 0.01 rad): the body walks on
-        while the arm sweeps, and only the simulator knows by how much (the robot places
-        every sample of a period with its pose at the period's start)."""
+    def sense(self, pose: BodyPose, end: BodyPose, t0: float, dt: float) -> None:
+        """Read the detector along the commanded path of the period of ``dt`` [s] > 0 that
+        began at ``t0`` [s] with the body at true ``pose`` and ended with it at ``end``: each
+        sample is placed with the body where it was at the sample's time (the two placements
+        blended linearly: within a 0.1 s period the body turns under 0.01 rad) — the body
+        walks on while the arm sweeps, and only the simulator knows by how much (the robot
+        places every sample of a period with its pose at the period's start)."""
         if self._cmd is None:
             return
         t, hb = self._cmd
@@ -203,10 +203,8 @@ class DetectorHead:
         if not len(t):  # the arm idles this period
             self._out = DetectorSamples(t, hb, np.zeros(0), np.zeros(0))
             return
-        world = pose.to_world(hb)[:, :2]
-        if end is not None and dt > 0:
-            f = np.clip((t - t0) / dt, 0.0, 1.0)[:, None]
-            world = (1.0 - f) * world + f * end.to_world(hb)[:, :2]
+        f = np.clip((t - t0) / dt, 0.0, 1.0)[:, None]
+        world = (1.0 - f) * pose.to_world(hb)[:, :2] + f * end.to_world(hb)[:, :2]
         sig, h = self.detector.sense(world)
         self._out = DetectorSamples(t, hb, sig, h)
         self._truth = world
