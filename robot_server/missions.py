@@ -170,9 +170,10 @@ class TrackedMission(Mission):
     _walked_heading: float | None = field(default=None, repr=False)
     """The estimated yaw [rad] when the last trail point was laid: the heading the body
     walked in with (a spin in place lays none)."""
-    _blocked_by: set[str] = field(default_factory=set, repr=False)
-    """Ids of the zones near the robot at each re-plan (``_replan``): once they have stopped
-    it they stay no-go for every later plan while they exist."""
+    _blocked_by: dict[str, list[tuple[float, float]]] = field(default_factory=dict,
+                                                              repr=False)
+    """Zone id → the spots [m] (``HERE_M`` apart) where it was near the stuck robot at a
+    re-plan (``_replan``): no-go for the later plans while it exists (``_no_go``)."""
     _yaw: float | None = field(default=None, repr=False)
     """The estimated yaw [rad] of the last ``step``."""
     _run_s: float = field(default=0.0, repr=False)
@@ -268,6 +269,13 @@ class TrackedMission(Mission):
     """[m] the ground given up when re-planning around the zones did not free the robot: a
     disc of this radius this far ahead of the body along the segment it could not walk (the
     feet's reach, ``planning.footprint``); it is left unswept and reported as a remnant."""
+    BLOCKED_GROWTH_M = 0.25
+    """[m] how much the radius of the ground given up grows each time it did not free the
+    robot (its near edge stays put: the disc grows away from the body). In 0.5 m steps a
+    trap gave up a 2.0 m disc (the 8 m × 6 m L, kinematic, seed 5)."""
+    MORE_REACHED_M = 0.5
+    """[m] of sweep lanes a re-plan without the far zones must add to be taken (``_no_go``):
+    less is not worth walking back to zones that stopped the robot."""
 
     def recover(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], robot: SILO6,
                 swept: SweptFn, *, may_end: bool = True) -> str | None:
@@ -367,6 +375,43 @@ class TrackedMission(Mission):
             text = self._retreat(x, y, zones, swept, heading, unspin=unspin)
         return text
 
+    def _stopped_by(self, zones: Sequence[m.ForbiddenZone], x: float, y: float) -> None:
+        """Note the zones within ``NEAR_M`` of (x, y) [m], where the robot is stuck, as
+        having stopped it there (``_blocked_by``; one spot per ``HERE_M``)."""
+        for z in zones:
+            if math.hypot(z.x - x, z.y - y) < self.NEAR_M:
+                spots = self._blocked_by.setdefault(z.id, [])
+                if all(math.hypot(a - x, b - y) >= self.HERE_M for a, b in spots):
+                    spots.append((float(x), float(y)))
+
+    def _no_go(self, zones: Sequence[m.ForbiddenZone], near: Sequence[tuple[float, float]]
+               ) -> tuple[list[m.ForbiddenZone], list[m.ForbiddenZone]]:
+        """(the zones no-go for a re-plan, the ones of those it must keep out of whatever it
+        reaches): every zone within ``NEAR_M`` of one of the points ``near`` [m] (where it
+        is stuck, where the plan starts) or that has stopped the robot before; of those,
+        the near ones and the ones that stopped it at two spots or more. Zones that stopped
+        it stay no-go — a row of alarms across the field, planned around only where it
+        stood, sent the robot to the row's other end and back again (a 4 m × 3 m field, a
+        row of seven zones: ten stops, 1,463 s; with them no-go, two, 440 s) — unless a far
+        one, met once, walls off ground the plan without it reaches (``_replan``). A far
+        zone whose safety disc a foot cannot pass between and a near one's (the gap
+        narrower than a foot, chained through others) is the same wall: held."""
+        def close(z: m.ForbiddenZone) -> bool:
+            return any(math.hypot(z.x - a, z.y - b) < self.NEAR_M for a, b in near)
+        every = [z for z in zones if z.id in self._blocked_by or close(z)]
+        held = [z for z in every if len(self._blocked_by.get(z.id, ())) > 1 or close(z)]
+        if len(held) < len(every):
+            foot = self._footprint().foot_radius_m
+            walls = shapely.union_all([shapely.Point(z.x, z.y).buffer(z.safety_radius + foot,
+                                                                      quad_segs=8)
+                                       for z in every])
+            walls = getattr(walls, "geoms", [walls])
+            near_walls = [w for w in walls if any(w.contains(shapely.Point(z.x, z.y))
+                                                  for z in held)]
+            held = [z for z in every if z in held or any(
+                w.contains(shapely.Point(z.x, z.y)) for w in near_walls)]
+        return every, held
+
     def replan(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], swept: SweptFn,
                heading: float) -> str | None:
         """The operator's *Re-plan from here* for a robot at (x, y) [m] with yaw ``heading``
@@ -419,7 +464,7 @@ class TrackedMission(Mission):
         where it was stuck stay no-go for the plans from there (``_blocked_by``). With
         ``unspin`` the body first turns back to the heading it walked in with, else it
         keeps the heading it has."""
-        self._blocked_by |= {z.id for z in zones if math.hypot(z.x - x, z.y - y) < self.NEAR_M}
+        self._stopped_by(zones, x, y)
         spin_free = self._spin_free(zones)
         for dist in self.RETREAT_M:
             back = self._walked_back(x, y, dist)
@@ -499,21 +544,21 @@ class TrackedMission(Mission):
                 swept: SweptFn, give_up: int = 0, heading: float = 0.0,
                 via: Sequence[tuple[float, float]] = (), unspin: bool = True) -> str | None:
         """Re-plan the rest of the field from (x, y) [m] around the zones near it; with
-        ``give_up`` k ≥ 1 also around the disc of radius k · ``BLOCKED_RADIUS_M`` centred
-        ``BLOCKED_AHEAD_M`` ahead along ``heading`` [rad] (``recover``); ``via`` the
-        robot's way there first (points from where it stands, walked backwards; with
-        ``unspin`` turned back to the walked-in heading first)."""
+        ``give_up`` k ≥ 1 also around the disc of radius ``BLOCKED_RADIUS_M`` + (k − 1) ·
+        ``BLOCKED_GROWTH_M`` whose near edge lies ``BLOCKED_AHEAD_M`` − ``BLOCKED_RADIUS_M``
+        ahead along ``heading`` [rad] (``recover``); ``via`` the robot's way there first
+        (points from where it is stuck, walked backwards; with ``unspin`` turned back to
+        the walked-in heading first)."""
         assert self.path is not None and self.area is not None
-        near = [z for z in zones if math.hypot(z.x - x, z.y - y) < self.NEAR_M]
-        # Zones that stopped it before stay no-go: a row of alarms across the field, planned
-        # around only where it stands, sent the robot to the row's other end and back again
-        # (a 4 m × 3 m field, a row of seven zones: ten stops, 1,463 s; now two, 440 s).
-        self._blocked_by |= {z.id for z in near}
-        # A zone under the body (the robot straddles it: its feet keep out by themselves)
-        # would put the plan's start inside an obstacle.
-        no_go = [z for z in zones if z.id in self._blocked_by]
-        blocked = [shapely.Point(z.x, z.y).buffer(z.safety_radius, quad_segs=8)
-                   for z in no_go if math.hypot(z.x - x, z.y - y) > z.safety_radius]
+        stuck = via[0] if via else (x, y)
+        self._stopped_by(zones, *stuck)
+        every, held = self._no_go(zones, [(x, y), stuck])
+
+        def discs(no_go: Sequence[m.ForbiddenZone]) -> list[shapely.Geometry]:
+            # A zone under the body (the robot straddles it: its feet keep out by
+            # themselves) would put the plan's start inside an obstacle.
+            return [shapely.Point(z.x, z.y).buffer(z.safety_radius, quad_segs=8)
+                    for z in no_go if math.hypot(z.x - x, z.y - y) > z.safety_radius]
         done = swept_polygon(shapely.Polygon(self.area), swept)
         params = self.coverage or CoverageParams(swath_m=self.path.swath_m or 0.75)
         path = None
@@ -521,24 +566,41 @@ class TrackedMission(Mission):
         rest = list(self.path.segments[self.segment:])
         if rest:
             rest[0] = Segment((x, y), rest[0].end, rest[0].kind)
-        for k in range(give_up, give_up + 3):  # a failed or unchanged plan gives up more
-            extra, given_up, disc = [*blocked, *self._given_up], "", None
-            if k:
-                r = k * self.BLOCKED_RADIUS_M
-                d = self.BLOCKED_AHEAD_M + r - self.BLOCKED_RADIUS_M
-                ox, oy = via[0] if via else (x, y)  # ahead of where it was stuck
-                cx, cy = ox + d * math.cos(heading), oy + d * math.sin(heading)
-                disc = shapely.Point(cx, cy).buffer(r, quad_segs=8)
-                extra.append(disc)
-                given_up = (f"; gave up the ground within {r:.1f} m of ({cx:.2f}, {cy:.2f}) "
-                            "(a remnant)")
+        def plan(no_go: Sequence[m.ForbiddenZone], extra: list[shapely.Geometry]
+                 ) -> CoveragePath | None:
             try:
                 path = replan_coverage(
                     self.area, self.path, swept=done, start=(x, y), obstacles=self.obstacles,
-                    new_obstacles=[list(b.exterior.coords)[:-1] for b in extra], params=params)
+                    new_obstacles=[list(b.exterior.coords)[:-1]
+                                   for b in [*discs(no_go), *extra]], params=params)
             except ValueError:
+                return None
+            return self._back_off(path, heading, self._spin_free(zones), done)
+
+        no_go = every
+        for k in range(give_up, give_up + 4):  # a failed or unchanged plan gives up more
+            extra, given_up, disc = list(self._given_up), "", None
+            if k:
+                r = self.BLOCKED_RADIUS_M + (k - 1) * self.BLOCKED_GROWTH_M
+                d = self.BLOCKED_AHEAD_M + r - self.BLOCKED_RADIUS_M
+                ox, oy = stuck  # ahead of where it was stuck
+                cx, cy = ox + d * math.cos(heading), oy + d * math.sin(heading)
+                disc = shapely.Point(cx, cy).buffer(r, quad_segs=8)
+                extra.append(disc)
+                given_up = (f"; gave up the ground within {r:.2f} m of ({cx:.2f}, {cy:.2f}) "
+                            "(a remnant)")
+            no_go, path = every, plan(every, extra)
+            if len(held) < len(every):
+                # Far zones that stopped it once may wall off the rest of the field (the
+                # 6 m × 5 m survey, MuJoCo, seed 5: four stops, the last plan 2.8 m long,
+                # 30 % of the field a remnant): the plan around only the zones near here and
+                # those that stopped it twice, when it reaches more of the field.
+                other = plan(held, extra)
+                if other is not None and (path is None or other.sweep_length
+                                          > path.sweep_length + self.MORE_REACHED_M):
+                    no_go, path = held, other
+            if path is None:
                 continue
-            path = self._back_off(path, heading, self._spin_free(zones), done)
             if not self._same_plan(path.segments, rest):
                 if disc is not None:
                     self._given_up.append(disc)  # given up for good: later plans keep out
@@ -682,7 +744,8 @@ class TrackedMission(Mission):
             # (the trail and the heading walked in), the zones that stopped it, the ground
             # given up, where it asked for a way on.
             "trail": [list(p) for p in self._trail], "walked_heading": self._walked_heading,
-            "blocked_by": sorted(self._blocked_by),
+            "blocked_by": {z: [list(p) for p in spots]
+                           for z, spots in sorted(self._blocked_by.items())},
             "given_up": [shapely.to_wkt(g, rounding_precision=4) for g in self._given_up],
             "recoveries": [list(r) for r in self._recoveries],
             "detours": self.detours, "replans": self.replans,
@@ -819,7 +882,11 @@ def mission_from_record(rec: dict, tracking: TrackingParams | None = None) -> Mi
         out._trail.extend((float(x), float(y)) for x, y in rec.get("trail", ()))
         h = rec.get("walked_heading")
         out._walked_heading = None if h is None else float(h)
-        out._blocked_by = {str(z) for z in rec.get("blocked_by", ())}
+        blocked = rec.get("blocked_by", {})
+        if isinstance(blocked, list):  # (before the spots were kept: spots unknown)
+            blocked = {z: [] for z in blocked}
+        out._blocked_by = {str(z): [(float(a), float(b)) for a, b in spots]
+                           for z, spots in blocked.items()}
         out._given_up = [shapely.from_wkt(str(g)) for g in rec.get("given_up", ())]
         out._recoveries = [(float(x), float(y), float(h)) for x, y, h in
                            rec.get("recoveries", ())]

@@ -99,8 +99,8 @@ def test_spent_ways_on_end_the_mission_or_wait(out_of_ways: str) -> None:
     x, y = s.start[0] + 0.5 * (s.end[0] - s.start[0]), s.start[1] + 0.5 * (s.end[1] - s.start[1])
     # Beside provisional zones it may not end (they may be withdrawn): it waits.
     texts = [mis.recover(x, y, [], ROBOT, swept_below(y), may_end=False)
-             for _ in range(TrackingParams().own_recoveries)]
-    assert None in texts and not mis.done, texts
+             for _ in range(TrackingParams().own_recoveries + 1)]
+    assert texts[-1] is None and not mis.done, texts
     text = mis.recover(x, y, [], ROBOT, swept_below(y))  # its ways on from here are spent
     if out_of_ways == "wait":
         assert text is None and not mis.done
@@ -141,7 +141,7 @@ def test_the_given_up_disc_lies_ahead_of_the_body() -> None:
         text = mis.recover(x, y, [], ROBOT, swept_below(0.0))
         if text is None or "gave up" in text:
             break
-    assert text is not None and "gave up the ground within 0.5 m" in text, text
+    assert text is not None and "gave up the ground within 0.50 m" in text, text
     cx, cy = (float(v) for v in text.split(" of (")[1].split(")")[0].split(", "))
     ahead = (cx - x) * np.cos(seg.heading) + (cy - y) * np.sin(seg.heading)
     assert abs(ahead - TrackedMission.BLOCKED_AHEAD_M) < 0.01  # the text rounds to cm
@@ -270,6 +270,44 @@ def test_a_coverage_mission_keeps_its_field_and_margin_across_a_restart() -> Non
     assert back.path.segments == mis.path.segments
 
 
+def _replanned_around(mis: TrackedMission, spot: tuple[float, float],
+                      zones: list[m.ForbiddenZone], swept) -> set[str]:
+    """The ids of the zones the re-plan from ``spot`` [m] (past the detours tried there)
+    keeps out of."""
+    for _ in range(TrackedMission.MAX_TRIES_HERE + 1):
+        text = mis.recover(*spot, zones, ROBOT, swept)
+        if text and not text.startswith("detour"):
+            break
+    assert text and text.startswith("re-planned"), text
+    return set(text.split("zone(s) ")[1].split(":")[0].split(";")[0].split(", "))
+
+
+def test_a_far_zone_met_once_does_not_wall_off_the_field() -> None:
+    # Clustered mines (the 6 m × 5 m survey, MuJoCo, seed 5): every zone that had stopped
+    # the robot stayed no-go, and at its fourth stop they walled off the rest of the field
+    # (a last plan of 2.8 m, 30 % of the field a remnant). A row with a gap a foot passes
+    # but the planner's body clearance (0.6 m either side) does not: stopped once at the
+    # row's south end, then at its north end, the plan from there keeps out of the north
+    # part (near, and chained to it disc by disc) but not the south part met once — it
+    # reaches the field beyond the row again. Met at a second spot, the south part is held.
+    mis, _, _ = on_first_lane()
+    row = [m.ForbiddenZone(x=3.0, y=0.45 * k, radius=0.1, safety_radius=0.35,
+                           source="alarm", id=f"z{k}", alarm_id=f"a{k}")
+           for k in range(12) if k not in (3, 4)]
+    swept = lambda xy: np.asarray(xy)[..., 0] < 2.6  # noqa: E731 (the row's near side)
+    assert {"z0", "z2"} <= _replanned_around(mis, (2.4, 0.8), row, swept)
+    north = _replanned_around(mis, (2.4, 3.8), row, swept)
+    assert {"z6", "z11"} <= north and "z0" not in north and "z2" not in north, north
+    beyond = shapely.box(3.5, 0.0, 6.0, 5.0)
+    legs = shapely.MultiLineString([[q.start, q.end] for q in mis.path.segments
+                                    if q.kind is SegmentKind.SWEEP])
+    assert legs.intersection(beyond).length > 5.0  # the field beyond the row is planned
+    # Stopped by the south part at a second spot: now it is held from everywhere.
+    assert {"z0", "z2"} <= _replanned_around(mis, (2.3, 0.4), row, swept)
+    mis.forget_recoveries()
+    assert {"z0", "z2", "z6", "z11"} <= _replanned_around(mis, (2.4, 3.8), row, swept)
+
+
 def test_zones_that_stopped_the_robot_stay_no_go_for_later_replans() -> None:
     # A row of alarms across the field (x = 3 m, y = 0 … 5 m, discs overlapping: no foot gets
     # through). Planned around only the zones near where it stood, the robot was sent to the
@@ -308,7 +346,7 @@ def test_zones_that_stopped_the_robot_stay_no_go_for_later_replans() -> None:
     from robot_server.missions import mission_from_record
 
     back = mission_from_record(json.loads(json.dumps(mis.record())))
-    assert back._blocked_by == mis._blocked_by and {"z0", "z11"} <= back._blocked_by
+    assert back._blocked_by == mis._blocked_by and {"z0", "z11"} <= back._blocked_by.keys()
     assert np.allclose(back._recoveries, mis._recoveries) and back._recoveries
     assert len(back._given_up) == len(mis._given_up)
     assert all(a.equals_exact(b, 1e-3) for a, b in zip(back._given_up, mis._given_up,
