@@ -170,10 +170,12 @@ class TrackedMission(Mission):
     _walked_heading: float | None = field(default=None, repr=False)
     """The estimated yaw [rad] when the last trail point was laid: the heading the body
     walked in with (a spin in place lays none)."""
-    _blocked_by: dict[str, list[tuple[float, float]]] = field(default_factory=dict,
-                                                              repr=False)
-    """Zone id → the spots [m] (``HERE_M`` apart) where it was near the stuck robot at a
-    re-plan (``_replan``): no-go for the later plans while it exists (``_no_go``)."""
+    _blocked_by: dict[str, int] = field(default_factory=dict, repr=False)
+    """Zone id → how many times it was near the stuck robot (``_stopped_by``; once per
+    stop, a stop being a new spot more than ``HERE_M`` from the last): no-go for the later
+    plans while it exists, unless a far one met once walls off the field (``_no_go``)."""
+    _last_stuck: tuple[float, float] | None = field(default=None, repr=False)
+    """[m] where the robot was stuck at the last ``_stopped_by``."""
     _yaw: float | None = field(default=None, repr=False)
     """The estimated yaw [rad] of the last ``step``."""
     _run_s: float = field(default=0.0, repr=False)
@@ -273,9 +275,10 @@ class TrackedMission(Mission):
     """[m] how much the radius of the ground given up grows each time it did not free the
     robot (its near edge stays put: the disc grows away from the body). In 0.5 m steps a
     trap gave up a 2.0 m disc (the 8 m × 6 m L, kinematic, seed 5)."""
-    MORE_REACHED_M = 0.5
-    """[m] of sweep lanes a re-plan without the far zones must add to be taken (``_no_go``):
-    less is not worth walking back to zones that stopped the robot."""
+    MORE_REACHED_M2 = 0.5
+    """[m²] of unswept ground a re-plan without the far zones met once (``_no_go``) must
+    reach beyond the plan around them to be taken (``_replan``): less is not worth walking
+    back to zones that stopped the robot."""
 
     def recover(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], robot: SILO6,
                 swept: SweptFn, *, may_end: bool = True) -> str | None:
@@ -376,47 +379,49 @@ class TrackedMission(Mission):
         return text
 
     def _stopped_by(self, zones: Sequence[m.ForbiddenZone], x: float, y: float) -> None:
-        """Note the zones within ``NEAR_M`` of (x, y) [m], where the robot is stuck, as
-        having stopped it there (``_blocked_by``; one spot per ``HERE_M``)."""
+        """Count the zones within ``NEAR_M`` of (x, y) [m], where the robot is stuck, as
+        having stopped it (``_blocked_by``): once per stop — the ways on asked from one spot
+        are one stop, but stuck again at a spot where it was stuck before, after a stop
+        elsewhere, is another (a robot sent back and forth between two groups of zones)."""
+        new = self._last_stuck is None or math.dist(self._last_stuck, (x, y)) >= self.HERE_M
         for z in zones:
-            if math.hypot(z.x - x, z.y - y) < self.NEAR_M:
-                spots = self._blocked_by.setdefault(z.id, [])
-                if all(math.hypot(a - x, b - y) >= self.HERE_M for a, b in spots):
-                    spots.append((float(x), float(y)))
+            if math.hypot(z.x - x, z.y - y) < self.NEAR_M and (new or z.id not in
+                                                                self._blocked_by):
+                self._blocked_by[z.id] = self._blocked_by.get(z.id, 0) + 1
+        self._last_stuck = (float(x), float(y))
 
     def _no_go(self, zones: Sequence[m.ForbiddenZone], near: Sequence[tuple[float, float]]
                ) -> tuple[list[m.ForbiddenZone], list[m.ForbiddenZone]]:
         """(the zones no-go for a re-plan, the ones of those it must keep out of whatever it
         reaches): every zone within ``NEAR_M`` of one of the points ``near`` [m] (where it
         is stuck, where the plan starts) or that has stopped the robot before; of those,
-        the near ones and the ones that stopped it at two spots or more. Zones that stopped
+        the near ones and the ones that stopped it at two stops or more. Zones that stopped
         it stay no-go — a row of alarms across the field, planned around only where it
         stood, sent the robot to the row's other end and back again (a 4 m × 3 m field, a
         row of seven zones: ten stops, 1,463 s; with them no-go, two, 440 s) — unless a far
         one, met once, walls off ground the plan without it reaches (``_replan``). A far
         zone whose safety disc a foot cannot pass between and a near one's (the gap
-        narrower than a foot, chained through others) is the same wall: held."""
+        narrower than a foot, chained through any zones) is the same wall: held."""
         def close(z: m.ForbiddenZone) -> bool:
             return any(math.hypot(z.x - a, z.y - b) < self.NEAR_M for a, b in near)
         every = [z for z in zones if z.id in self._blocked_by or close(z)]
-        held = [z for z in every if len(self._blocked_by.get(z.id, ())) > 1 or close(z)]
+        held = {z.id for z in every if self._blocked_by.get(z.id, 0) > 1 or close(z)}
         if len(held) < len(every):
             foot = self._footprint().foot_radius_m
             walls = shapely.union_all([shapely.Point(z.x, z.y).buffer(z.safety_radius + foot,
                                                                       quad_segs=8)
-                                       for z in every])
+                                       for z in zones])
             walls = getattr(walls, "geoms", [walls])
-            near_walls = [w for w in walls if any(w.contains(shapely.Point(z.x, z.y))
-                                                  for z in held)]
-            held = [z for z in every if z in held or any(
-                w.contains(shapely.Point(z.x, z.y)) for w in near_walls)]
-        return every, held
+            inside = [{z.id for z in zones if w.contains(shapely.Point(z.x, z.y))}
+                      for w in walls]
+            held |= {i for ids in inside if ids & held for i in ids}
+        return every, [z for z in every if z.id in held]
 
     def replan(self, x: float, y: float, zones: Sequence[m.ForbiddenZone], swept: SweptFn,
                heading: float) -> str | None:
         """The operator's *Re-plan from here* for a robot at (x, y) [m] with yaw ``heading``
         [rad]: the rest of the field re-planned from where it stands around the zones near
-        it (``_replan``; those that stopped it before stay no-go). A sentence saying what
+        it and those that stopped it before (``_replan``). A sentence saying what
         changed, or None when no plan reaches the rest of the field (or for a path mission).
         Unlike ``recover`` it does not back out first: the operator asked for a plan from
         here (and may drive the robot elsewhere by hand first)."""
@@ -543,7 +548,10 @@ class TrackedMission(Mission):
     def _replan(self, x: float, y: float, zones: Sequence[m.ForbiddenZone],
                 swept: SweptFn, give_up: int = 0, heading: float = 0.0,
                 via: Sequence[tuple[float, float]] = (), unspin: bool = True) -> str | None:
-        """Re-plan the rest of the field from (x, y) [m] around the zones near it; with
+        """Re-plan the rest of the field from (x, y) [m] around the zones near it and those
+        that stopped the robot before — or, when that plan leaves ground walled off that a
+        plan around only the near ones, the ones that stopped it twice and their walls
+        reaches (``_no_go``, ``MORE_REACHED_M2``), that one; with
         ``give_up`` k ≥ 1 also around the disc of radius ``BLOCKED_RADIUS_M`` + (k − 1) ·
         ``BLOCKED_GROWTH_M`` whose near edge lies ``BLOCKED_AHEAD_M`` − ``BLOCKED_RADIUS_M``
         ahead along ``heading`` [rad] (``recover``); ``via`` the robot's way there first
@@ -577,7 +585,22 @@ class TrackedMission(Mission):
                 return None
             return self._back_off(path, heading, self._spin_free(zones), done)
 
-        no_go = every
+        half = params.swath_m / 2
+        # Whether the far zones met once wall anything off is read away from them: a plan
+        # without them also reaches the ground around them, walled off or not.
+        reach = self._footprint().obstacle_clearance[0] + half
+        held_ids = {z.id for z in held}
+        todo = self.area_polygon().difference(done).difference(shapely.union_all(
+            [shapely.Point(z.x, z.y).buffer(z.safety_radius + reach, quad_segs=8)
+             for z in every if z.id not in held_ids]))
+
+        def reached(path: CoveragePath) -> float:
+            """[m²] of ``todo`` (the ground not yet swept, away from the far zones met once)
+            that ``path``'s sweep lanes cover."""
+            lanes = [shapely.LineString([q.start, q.end]).buffer(half, cap_style="flat")
+                     for q in path.segments if q.kind is SegmentKind.SWEEP and q.length > 0]
+            return shapely.union_all(lanes).intersection(todo).area if lanes else 0.0
+
         for k in range(give_up, give_up + 4):  # a failed or unchanged plan gives up more
             extra, given_up, disc = list(self._given_up), "", None
             if k:
@@ -589,23 +612,25 @@ class TrackedMission(Mission):
                 extra.append(disc)
                 given_up = (f"; gave up the ground within {r:.2f} m of ({cx:.2f}, {cy:.2f}) "
                             "(a remnant)")
-            no_go, path = every, plan(every, extra)
-            if len(held) < len(every):
+            tries = [(every, plan(every, extra))]
+            left = todo.difference(shapely.union_all(extra)).area if extra else todo.area
+            if len(held) < len(every) and (tries[0][1] is None or reached(tries[0][1])
+                                           < left - self.MORE_REACHED_M2):
                 # Far zones that stopped it once may wall off the rest of the field (the
                 # 6 m × 5 m survey, MuJoCo, seed 5: four stops, the last plan 2.8 m long,
-                # 30 % of the field a remnant): the plan around only the zones near here and
-                # those that stopped it twice, when it reaches more of the field.
+                # 30 % of the field a remnant): the plan around only the zones near here,
+                # those that stopped it twice and their walls, when it reaches more.
                 other = plan(held, extra)
-                if other is not None and (path is None or other.sweep_length
-                                          > path.sweep_length + self.MORE_REACHED_M):
-                    no_go, path = held, other
-            if path is None:
-                continue
-            if not self._same_plan(path.segments, rest):
+                if other is not None and (tries[0][1] is None or reached(other)
+                                          > reached(tries[0][1]) + self.MORE_REACHED_M2):
+                    tries.insert(0, (held, other))
+            # (A plan that is the one the robot is stuck on is no way on: the other, if any.)
+            no_go, path = next(((z, q) for z, q in tries if q is not None
+                                and not self._same_plan(q.segments, rest)), (every, None))
+            if path is not None:
                 if disc is not None:
                     self._given_up.append(disc)  # given up for good: later plans keep out
                 break
-            path = None  # the plan the robot is stuck on: give up more ground
         if path is None:
             return None
         self.replans += 1
@@ -744,8 +769,8 @@ class TrackedMission(Mission):
             # (the trail and the heading walked in), the zones that stopped it, the ground
             # given up, where it asked for a way on.
             "trail": [list(p) for p in self._trail], "walked_heading": self._walked_heading,
-            "blocked_by": {z: [list(p) for p in spots]
-                           for z, spots in sorted(self._blocked_by.items())},
+            "blocked_by": dict(sorted(self._blocked_by.items())),
+            "last_stuck": None if self._last_stuck is None else list(self._last_stuck),
             "given_up": [shapely.to_wkt(g, rounding_precision=4) for g in self._given_up],
             "recoveries": [list(r) for r in self._recoveries],
             "detours": self.detours, "replans": self.replans,
@@ -883,10 +908,11 @@ def mission_from_record(rec: dict, tracking: TrackingParams | None = None) -> Mi
         h = rec.get("walked_heading")
         out._walked_heading = None if h is None else float(h)
         blocked = rec.get("blocked_by", {})
-        if isinstance(blocked, list):  # (before the spots were kept: spots unknown)
-            blocked = {z: [] for z in blocked}
-        out._blocked_by = {str(z): [(float(a), float(b)) for a, b in spots]
-                           for z, spots in blocked.items()}
+        if isinstance(blocked, list):  # (before the stops were counted: no-go for good)
+            blocked = dict.fromkeys(blocked, 2)
+        out._blocked_by = {str(z): int(n) for z, n in blocked.items()}
+        last = rec.get("last_stuck")
+        out._last_stuck = None if last is None else (float(last[0]), float(last[1]))
         out._given_up = [shapely.from_wkt(str(g)) for g in rec.get("given_up", ())]
         out._recoveries = [(float(x), float(y), float(h)) for x, y, h in
                            rec.get("recoveries", ())]

@@ -100,7 +100,7 @@ def test_spent_ways_on_end_the_mission_or_wait(out_of_ways: str) -> None:
     # Beside provisional zones it may not end (they may be withdrawn): it waits.
     texts = [mis.recover(x, y, [], ROBOT, swept_below(y), may_end=False)
              for _ in range(TrackingParams().own_recoveries + 1)]
-    assert texts[-1] is None and not mis.done, texts
+    assert all(texts[:-1]) and texts[-1] is None and not mis.done, texts
     text = mis.recover(x, y, [], ROBOT, swept_below(y))  # its ways on from here are spent
     if out_of_ways == "wait":
         assert text is None and not mis.done
@@ -282,30 +282,68 @@ def _replanned_around(mis: TrackedMission, spot: tuple[float, float],
     return set(text.split("zone(s) ")[1].split(":")[0].split(";")[0].split(", "))
 
 
-def test_a_far_zone_met_once_does_not_wall_off_the_field() -> None:
-    # Clustered mines (the 6 m × 5 m survey, MuJoCo, seed 5): every zone that had stopped
-    # the robot stayed no-go, and at its fourth stop they walled off the rest of the field
-    # (a last plan of 2.8 m, 30 % of the field a remnant). A row with a gap a foot passes
-    # but the planner's body clearance (0.6 m either side) does not: stopped once at the
-    # row's south end, then at its north end, the plan from there keeps out of the north
-    # part (near, and chained to it disc by disc) but not the south part met once — it
-    # reaches the field beyond the row again. Met at a second spot, the south part is held.
-    mis, _, _ = on_first_lane()
+def _gapped_row(bridge: bool = False) -> list[m.ForbiddenZone]:
+    """A row of zones across the field at x = 3 m with a gap a foot passes but the planner's
+    body clearance (0.6 m either side) does not: z0–z2 south of it, z5–z11 north; with
+    ``bridge`` a zone "zc" in the gap, touching the north part (a foot cannot pass between)
+    and near enough to the south end to stop the robot there."""
     row = [m.ForbiddenZone(x=3.0, y=0.45 * k, radius=0.1, safety_radius=0.35,
                            source="alarm", id=f"z{k}", alarm_id=f"a{k}")
            for k in range(12) if k not in (3, 4)]
-    swept = lambda xy: np.asarray(xy)[..., 0] < 2.6  # noqa: E731 (the row's near side)
-    assert {"z0", "z2"} <= _replanned_around(mis, (2.4, 0.8), row, swept)
-    north = _replanned_around(mis, (2.4, 3.8), row, swept)
-    assert {"z6", "z11"} <= north and "z0" not in north and "z2" not in north, north
+    if bridge:
+        row.append(m.ForbiddenZone(x=3.0, y=2.05, radius=0.1, safety_radius=0.35,
+                                   source="alarm", id="zc", alarm_id="ac"))
+    return row
+
+
+SOUTH, NORTH = (2.4, 0.8), (2.4, 3.8)
+
+
+def near_side(xy):
+    """A swept-ground map: the row's near side swept."""
+    return np.asarray(xy)[..., 0] < 2.6
+
+
+def test_a_far_zone_met_once_does_not_wall_off_the_field() -> None:
+    # Clustered mines (the 6 m × 5 m survey, MuJoCo, seed 5): every zone that had stopped
+    # the robot stayed no-go, and at its fourth stop they walled off the rest of the field
+    # (a last plan of 2.8 m, 30 % of the field a remnant). Stopped at the gapped row's south
+    # end, then at its north end, the plan from there keeps out of the north part (near) and
+    # of "zc" (met once at the south end, far from here, but one wall with the north part)
+    # and not of the south part met once: it reaches the field beyond the row again.
+    mis, _, _ = on_first_lane()
+    row, swept = _gapped_row(bridge=True), near_side
+    assert {"z0", "z2", "zc"} <= _replanned_around(mis, SOUTH, row, swept)
+    north = _replanned_around(mis, NORTH, row, swept)
+    assert {"z6", "z11", "zc"} <= north and not {"z0", "z2"} & north, north
     beyond = shapely.box(3.5, 0.0, 6.0, 5.0)
     legs = shapely.MultiLineString([[q.start, q.end] for q in mis.path.segments
                                     if q.kind is SegmentKind.SWEEP])
     assert legs.intersection(beyond).length > 5.0  # the field beyond the row is planned
-    # Stopped by the south part at a second spot: now it is held from everywhere.
-    assert {"z0", "z2"} <= _replanned_around(mis, (2.3, 0.4), row, swept)
-    mis.forget_recoveries()
-    assert {"z0", "z2", "z6", "z11"} <= _replanned_around(mis, (2.4, 3.8), row, swept)
+
+
+def test_zones_that_stop_the_robot_twice_stay_no_go() -> None:
+    # Sent back to the south end by a plan that dropped it, stopped there again: that is a
+    # second stop by the south part (the same spot as its first), and it is held from then
+    # on — the robot goes back and forth at most once more, not until its ways on are spent.
+    mis, _, _ = on_first_lane()
+    row, swept = _gapped_row(), near_side
+    named, counts = [], []
+    for spot in (SOUTH, NORTH, SOUTH, NORTH):
+        mis.forget_recoveries()  # (it walked away in between: each visit starts afresh)
+        named.append(_replanned_around(mis, spot, row, swept))
+        counts.append((mis._blocked_by["z0"], mis._blocked_by.get("z11", 0)))
+    assert not {"z0", "z2"} & named[1] and not {"z6", "z11"} & named[2], named
+    assert counts == [(1, 0), (1, 1), (2, 1), (2, 2)], counts
+    assert {"z0", "z2", "z6", "z11"} <= named[3], named  # both parts held now
+    # A record from before the stops were counted keeps its zones no-go for good.
+    import json
+
+    from robot_server.missions import mission_from_record
+    rec = {**json.loads(json.dumps(mis.record())), "blocked_by": ["z6", "z11"]}
+    rec.pop("last_stuck")
+    back = mission_from_record(rec)
+    assert back._blocked_by == {"z6": 2, "z11": 2} and back._last_stuck is None
 
 
 def test_zones_that_stopped_the_robot_stay_no_go_for_later_replans() -> None:
