@@ -67,7 +67,20 @@ RUN_EPOCH = "sim"
 
 STALL_WINDOW_S = 120.0
 """A run ends early as "stalled" when the body has neither moved 5 mm nor turned 0.5° over
-this long while the mission still asks for motion."""
+this long while the mission still asks for motion — or over the robot's own ways on from one
+spot, if longer (``stall_window_s``)."""
+
+
+def stall_window_s(loop: RobotLoop) -> float:
+    """[s] how long the runner lets a body stand while its mission asks for motion: at least
+    ``STALL_WINDOW_S``, and at least what the robot's own ways on from one spot may take
+    (``TrackingParams.own_recoveries`` of them, each after a stop of
+    ``SafetyParams.stall_timeout_s``, then the stop that ends the mission, and one more for
+    the way back to it). Shorter, the runner ended as "stalled" runs the robot was about to
+    end itself with its remnants (the 8 m × 6 m L, kinematic, seed 5: six ways on at one
+    spot, 20 s apart, cut short 7 s before the seventh stop)."""
+    stops = loop.tracking.own_recoveries + 2
+    return max(STALL_WINDOW_S, stops * loop.safety.params.stall_timeout_s)
 
 
 def mission_request(sc: Scenario, mission_id: str | None = None) -> m.MissionLoadRequest:
@@ -296,10 +309,11 @@ class Recorder:
 
 class StallWatch:
     """Ends a run as "stalled": the mission wants motion but the true body has neither moved
-    5 mm nor turned 0.5° for ``STALL_WINDOW_S``."""
+    5 mm nor turned 0.5° for ``window_s`` [s]."""
 
-    def __init__(self) -> None:
+    def __init__(self, window_s: float = STALL_WINDOW_S) -> None:
         self.ref: tuple[float, float, float, float] | None = None
+        self.window_s = window_s
 
     def stalled(self, r: TickRecord, next_truth: Any, t: float) -> bool:
         p = next_truth
@@ -309,7 +323,7 @@ class StallWatch:
         elif (math.hypot(p.x - self.ref[1], p.y - self.ref[2]) > 0.005
               or abs(math.remainder(p.yaw - self.ref[3], 2 * math.pi)) > math.radians(0.5)):
             self.ref = (t, p.x, p.y, p.yaw)
-        elif t - self.ref[0] >= STALL_WINDOW_S:
+        elif t - self.ref[0] >= self.window_s:
             return True
         return False
 
@@ -329,7 +343,7 @@ def run_scenario(sc: Scenario, out_dir: str | Path, backend: str | None = None,
     loop, port = run.loop, run.hardware.port
     detecting = loop.detection is not None
     rec = Recorder.for_mission(loop, sc)
-    stall = StallWatch()
+    stall = StallWatch(stall_window_s(loop))
     dt = sc.dt_s
     n_max = int(math.ceil(sc.duration_s / dt - 1e-9))
     end_reason = "duration"

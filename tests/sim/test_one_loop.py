@@ -71,3 +71,16 @@ def test_runner_and_robot_server_walk_the_same_trajectory(tmp_path: Path) -> Non
     assert summary["safety_state_ticks"] == {"mission": ticks}
     assert json.loads((tmp_path / "runner" / "summary.json").read_text())["end_reason"] \
         == "duration"
+
+
+def test_the_runner_lets_the_robot_spend_its_own_ways_on_before_calling_it_stalled() -> None:
+    # The 8 m × 6 m L, kinematic, seed 5: six ways on at one spot, each after a 20 s stop,
+    # and the runner's 120 s window ended the run as "stalled" 7 s before the robot's own
+    # seventh stop would have ended the mission with its remnants.
+    from sim.run import STALL_WINDOW_S, StallWatch, stall_window_s
+
+    loop = prepare(parse_scenario(SCENARIO), start_mission=False).loop
+    own = loop.tracking.own_recoveries * loop.safety.params.stall_timeout_s
+    window = stall_window_s(loop)
+    assert window >= STALL_WINDOW_S and window > own + loop.safety.params.stall_timeout_s
+    assert StallWatch(window).window_s == window
