@@ -529,15 +529,20 @@ def walks_on_swept_ground(command: GaitCommand, pose: BodyPose, robot: SILO6,
     """Whether the feet keep swept ground to land on while the body moves ``distance_m``
     [m] as ``command`` asks (or, spinning, turns by ``distance_m`` / 0.6 m rad): the robot may
     then go there without waiting for the arm — back along its own track, sideways onto a
-    lane already swept, on along ground the arm swept ahead. Checked at every quarter of the
+    lane already swept, on along ground the arm swept ahead. Checked at every third of the
     motion over each leg's work volume grown by the foot radius: at least ``min_swept`` of
-    each leg's is swept (all of it for a turn in place). The foothold search keeps each foot
+    each leg's is swept (all of it for a turn in place) — or, walking, no less than is swept
+    where the body stands now (a leg whose reach is short of swept ground where it stands
+    loses none: it stands there already). The foothold search keeps each foot
     on the swept part (the terrain map forbids the rest), so this only decides whether the
     body need wait. Asking the whole reach to be swept held the body whenever the arm's lead
     fell a few millimetres short, often with a tripod in phase 2, whose footholds were then
     searched again for a standing body and not found; and a robot backing out with its body
     turned reaches beyond its own track with its outer feet (the 10 m survey, seed 0: stuck
-    beside one object for good at 776 s with it; without, no stuck event in 3,660 s).
+    beside one object for good at 776 s with it; without, no stuck event in 3,660 s). And a
+    robot stopped with its front feet's reach two-thirds unswept (the arm had not led it
+    there) could not back out along its own track though every step back gained swept
+    ground (the 8 m × 6 m L, kinematic, seed 5: six back-outs held at one spot).
     ``swept`` answers for world points (..., 2).
 
     ``spin_radius_m`` [m]: for a turn in place, the ground its feet need is the disc of that
@@ -563,6 +568,7 @@ def walks_on_swept_ground(command: GaitCommand, pose: BodyPose, robot: SILO6,
     sizes = [len(p) for p in legs]
     pts = np.vstack(legs)
     c, s = np.cos(pose.yaw), np.sin(pose.yaw)
+    need = np.full(len(sizes), min_swept)
     for f in np.linspace(0.0, 1.0, 4):
         if spinning:
             dyaw = np.sign(command.yaw_rate) * f * distance_m / 0.6
@@ -574,8 +580,10 @@ def walks_on_swept_ground(command: GaitCommand, pose: BodyPose, robot: SILO6,
             cy, sy = c, s
         ok = swept(np.column_stack([ox + cy * pts[:, 0] - sy * pts[:, 1],
                                     oy + sy * pts[:, 0] + cy * pts[:, 1]]))
-        if any(part.mean() < min_swept - 1e-12
-               for part in np.split(ok, np.cumsum(sizes)[:-1])):
+        frac = np.array([part.mean() for part in np.split(ok, np.cumsum(sizes)[:-1])])
+        if f == 0.0 and not spinning:
+            need = np.minimum(need, frac)  # where it stands: its feet are there already
+        if np.any(frac < need - 1e-12):
             return False
     return True
 

@@ -227,3 +227,23 @@ def test_a_robot_backing_out_turned_off_its_track_may_go_without_the_arm() -> No
 
     assert walks_on_swept_ground(spin, pose, ROBOT, all_but(rim, 0.005), spin_radius_m=0.57)
     assert not walks_on_swept_ground(spin, pose, ROBOT, all_but(rim, 0.2), spin_radius_m=0.57)
+
+
+def test_a_robot_whose_front_reach_is_unswept_may_back_out_over_its_track() -> None:
+    # The 8 m × 6 m L, kinematic, seed 5: stopped at (5.41, 2.18) heading north with its
+    # front legs' reach two-thirds unswept, every back-out along its own track was held by
+    # the gate ("walks away from the swept ground ahead") though each step back gained swept
+    # ground; six ways on at one spot, then the mission ended. Backing out now goes; walking
+    # on into the unswept ground, or sideways along its edge, still waits for the arm.
+    pose = BodyPose(5.41, 2.18, 0.0, 0.0, 0.0, np.radians(91.0))
+
+    def swept(xy):
+        return np.asarray(xy)[..., 1] <= pose.y + 0.25  # behind it, and a little ahead
+
+    back = GaitCommand(crab_angle=np.pi, speed=0.05, yaw_rate=0.0)
+    on = GaitCommand(crab_angle=0.0, speed=0.05, yaw_rate=0.0)
+    side = GaitCommand(crab_angle=-np.pi / 2, speed=0.05, yaw_rate=0.0)  # east
+    assert walks_on_swept_ground(back, pose, ROBOT, swept)
+    assert not walks_on_swept_ground(on, pose, ROBOT, swept)
+    assert not walks_on_swept_ground(side, pose, ROBOT, lambda xy: swept(xy) & (
+        np.asarray(xy)[..., 0] <= pose.x + 0.5))  # its east legs would lose swept ground
