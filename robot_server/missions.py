@@ -469,7 +469,6 @@ class TrackedMission(Mission):
         where it was stuck stay no-go for the plans from there (``_blocked_by``). With
         ``unspin`` the body first turns back to the heading it walked in with, else it
         keeps the heading it has."""
-        self._stopped_by(zones, x, y)
         spin_free = self._spin_free(zones)
         for dist in self.RETREAT_M:
             back = self._walked_back(x, y, dist)
@@ -586,13 +585,15 @@ class TrackedMission(Mission):
             return self._back_off(path, heading, self._spin_free(zones), done)
 
         half = params.swath_m / 2
-        # Whether the far zones met once wall anything off is read away from them: a plan
-        # without them also reaches the ground around them, walled off or not.
-        reach = self._footprint().obstacle_clearance[0] + half
-        held_ids = {z.id for z in held}
-        todo = self.area_polygon().difference(done).difference(shapely.union_all(
-            [shapely.Point(z.x, z.y).buffer(z.safety_radius + reach, quad_segs=8)
-             for z in every if z.id not in held_ids]))
+        dropping = len(held) < len(every)
+        if dropping:
+            # Whether the far zones met once wall anything off is read away from them: a
+            # plan without them also reaches the ground around them, walled off or not.
+            reach = self._footprint().obstacle_clearance[0] + half
+            held_ids = {z.id for z in held}
+            todo = self.area_polygon().difference(done).difference(shapely.union_all(
+                [shapely.Point(z.x, z.y).buffer(z.safety_radius + reach, quad_segs=8)
+                 for z in every if z.id not in held_ids]))
 
         def reached(path: CoveragePath) -> float:
             """[m²] of ``todo`` (the ground not yet swept, away from the far zones met once)
@@ -612,18 +613,21 @@ class TrackedMission(Mission):
                 extra.append(disc)
                 given_up = (f"; gave up the ground within {r:.2f} m of ({cx:.2f}, {cy:.2f}) "
                             "(a remnant)")
-            tries = [(every, plan(every, extra))]
-            left = todo.difference(shapely.union_all(extra)).area if extra else todo.area
-            if len(held) < len(every) and (tries[0][1] is None or reached(tries[0][1])
-                                           < left - self.MORE_REACHED_M2):
-                # Far zones that stopped it once may wall off the rest of the field (the
-                # 6 m × 5 m survey, MuJoCo, seed 5: four stops, the last plan 2.8 m long,
-                # 30 % of the field a remnant): the plan around only the zones near here,
-                # those that stopped it twice and their walls, when it reaches more.
-                other = plan(held, extra)
-                if other is not None and (tries[0][1] is None or reached(other)
-                                          > reached(tries[0][1]) + self.MORE_REACHED_M2):
-                    tries.insert(0, (held, other))
+            first = plan(every, extra)
+            tries = [(every, first)]
+            if dropping:
+                base = None if first is None else reached(first)
+                left = todo.difference(shapely.union_all(extra)).area if extra else todo.area
+                if base is None or base < left - self.MORE_REACHED_M2:
+                    # Far zones that stopped it once may wall off the rest of the field (the
+                    # 6 m × 5 m survey, MuJoCo, seed 5: four stops, the last plan 2.8 m
+                    # long, 30 % of the field a remnant): the plan around only the zones
+                    # near here, those that stopped it twice and their walls, when it
+                    # reaches more.
+                    other = plan(held, extra)
+                    if other is not None and (base is None or reached(other)
+                                              > base + self.MORE_REACHED_M2):
+                        tries.insert(0, (held, other))
             # (A plan that is the one the robot is stuck on is no way on: the other, if any.)
             no_go, path = next(((z, q) for z, q in tries if q is not None
                                 and not self._same_plan(q.segments, rest)), (every, None))
